@@ -1,0 +1,5 @@
+import sys
+
+from sparo_mission.cli import main
+
+sys.exit(main())

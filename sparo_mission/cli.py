@@ -1,0 +1,157 @@
+"""`sparo-mission` command line: the composition root (mission file -> plan -> execute -> vehicle).
+
+Every error is one line on stderr, no traceback; exit codes follow conventions.md
+(0 ok, 2 invalid input, 3 vehicle unusable before takeoff, 4 aborted, 5 failed in flight).
+Heavy imports (CasADi, MAVSDK) happen inside the commands that need them.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+from sparo_mission.mission import Mission, MissionError, load
+from sparo_mission.types import ExitCode
+
+
+def _error(message: str) -> None:
+    for line in message.splitlines() or [message]:
+        print(f"sparo-mission: {line}", file=sys.stderr)
+
+
+def _load_mission(path: str | None) -> Mission:
+    return load(path)  # None -> packaged default
+
+
+def default_log_dir() -> Path:
+    return Path("logs") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    targets = ", ".join(t.name for t in mission.targets)
+    print(f"{mission.source}: ok - mission {mission.name!r}, {len(mission.targets)} target(s) ({targets}), "
+          f"{len(mission.obstacles)} obstacle(s)")
+    return ExitCode.OK
+
+
+def _pick_target(mission: Mission, which: str | None):
+    if which is None:
+        return 0, mission.targets[0]
+    for i, t in enumerate(mission.targets):
+        if t.name == which or str(i) == which:
+            return i, t
+    raise MissionError([f"--target: no target named {which!r} (targets: {', '.join(t.name for t in mission.targets)})"])
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    _, target = _pick_target(mission, args.target)
+    from sparo_mission.planning import Planner, StartState
+
+    planner = Planner(mission.vehicle, mission.gripper, mission.planner)
+    result = planner.solve(StartState(p_m=mission.start_m, v_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0),
+                           anchor_m=target.anchor_m, obstacles=mission.obstacles)
+    summary = {"mission": mission.name, "target": target.name, **result.summary()}
+    if args.json:
+        print(json.dumps(summary, indent=None if args.compact else 2))
+    if not result.ok:
+        _error(f"plan: mission {mission.name!r}, target {target.name!r}: no valid trajectory "
+               f"({result.status}{': ' + result.message if getattr(result, 'message', '') else ''})")
+        return ExitCode.INVALID_INPUT
+    if args.out:
+        result.trajectory.to_csv(args.out)
+    if args.plot:
+        from sparo_mission.planning.plot import plot_trajectory
+
+        plot_trajectory(result, mission, target, args.plot)
+    if not args.json:
+        print(f"{mission.name}/{target.name}: {result.status} in {result.solve_time_s:.3f} s "
+              f"({result.iterations} iterations), T = {result.duration_s:.2f} s"
+              + (f", written to {args.out}" if args.out else ""))
+    return ExitCode.OK
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    from sparo_mission import app
+
+    return asyncio.run(app.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir())))
+
+
+def cmd_dry_run(args: argparse.Namespace) -> int:
+    mission = _load_mission(args.mission)
+    from sparo_mission import app
+
+    return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir())))
+
+
+def cmd_abort(args: argparse.Namespace) -> int:
+    from sparo_mission import app
+
+    return asyncio.run(app.send_abort())
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from sparo_mission import app
+
+    return asyncio.run(app.print_status())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sparo-mission", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("validate", help="check a mission file and exit (0 valid, 2 invalid)")
+    p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("plan", help="plan the perching trajectory to one target")
+    p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
+    p.add_argument("--out", metavar="CSV", help="write the 100 Hz trajectory (conventions.md columns)")
+    p.add_argument("--json", action="store_true", help="print the summary object on stdout")
+    p.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--plot", metavar="PNG", help="draw the x-z view and the limits")
+    p.add_argument("--target", metavar="NAME|INDEX", help="which target (default: the first)")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("run", help="fly the mission on a real vehicle")
+    p.add_argument("mission")
+    p.add_argument("--connect", required=True, metavar="URL", help="MAVSDK URL, e.g. serial:///dev/ttyACM0:921600")
+    p.add_argument("--log-dir", metavar="DIR")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim)")
+    p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
+    p.add_argument("--log-dir", metavar="DIR")
+    p.set_defaults(func=cmd_dry_run)
+
+    p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")
+    p.set_defaults(func=cmd_abort)
+
+    p = sub.add_parser("status", help="print the running mission's state once")
+    p.set_defaults(func=cmd_status)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse already printed one line; bad arguments are invalid input
+        return ExitCode.INVALID_INPUT if exc.code else ExitCode.OK
+    try:
+        return int(args.func(args))
+    except MissionError as exc:
+        _error(str(exc))
+        return ExitCode.INVALID_INPUT
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return ExitCode.ABORTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

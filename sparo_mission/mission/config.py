@@ -1,0 +1,148 @@
+"""Validated mission configuration: small frozen dataclasses, SI units, radians inside.
+
+The mission file (YAML, ENU world frame) is turned into these by `sparo_mission.mission.load`.
+Defaults come from the SPARO paper where it gives a number (cone angle >= alpha_min = 52 deg,
+nominal speed 0.5 m/s for T_max, 9 N activation, 15 cm grasp limit, mu = 2 pulley) and are
+engineering choices for the Hexsoon EDU-450 class vehicle of section IV otherwise.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """Vehicle mass and the limits of eqs. (7)-(8)."""
+
+    mass_kg: float = 2.3                      # quadrotor + SPARO + battery (sec. IV-A)
+    max_speed_m_s: float = 2.0                # v_max, eq. (7)
+    max_accel_m_s2: float = 4.0               # a_max, eq. (7)
+    max_body_rate_rad_s: float = math.radians(120.0)   # omega_max, eq. (7)
+    thrust_min_n: float = 5.0                 # tau_min, eq. (8)
+    thrust_max_n: float = 45.0                # tau_max, eq. (8)
+    max_tilt_rad: float = math.radians(35.0)  # lean-angle limit of the autopilot (ANGLE_MAX)
+
+    @property
+    def hover_thrust_n(self) -> float:
+        return self.mass_kg * GRAVITY_M_S2
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """SPARO geometry (sec. II, Fig. 2a) and its activation range (sec. IV-A)."""
+
+    tip_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.18)  # r_tip in body FLU, eq. (10)
+    length_m: float = 0.125                   # l_g
+    height_m: float = 0.08                    # h_g
+    max_diameter_m: float = 0.15              # larger targets fail to trigger closure
+    activation_force_n: float = 9.0           # force on the activation surface that snaps it shut
+
+    @property
+    def alpha_min_rad(self) -> float:
+        """alpha_min = 90 deg - atan(l_g / 2 h_g): 52 deg for the default gripper (sec. III)."""
+        return math.pi / 2 - math.atan(self.length_m / (2.0 * self.height_m))
+
+
+@dataclass(frozen=True)
+class StateWeights:
+    """Diagonal of the state weight w in eq. (5), per block of x = [p, q, v, omega, a]."""
+
+    position: float = 0.0
+    attitude: float = 0.0
+    velocity: float = 0.5
+    body_rate: float = 1.0
+    acceleration: float = 0.5
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """NLP (3)-(16) settings."""
+
+    nodes: int = 40                           # collocation/shooting intervals
+    weights: StateWeights = field(default_factory=StateWeights)
+    lambda_vert: float = 20.0                 # lambda_vert, eq. (14)
+    lambda_cone: float = 200.0                # lambda_cone, eq. (16)
+    sigma: float = 1.0                        # time penalty sigma, eq. (5)
+    kappa: float = 20.0                       # gate sharpness kappa, eq. (12) (Fig. 5: 10..50)
+    z_gate_below_anchor_m: float = 0.6        # z_gate = p_anch,z - this, eq. (13)
+    rho_gate_m: float = 0.5                   # lateral gate rho_gate, eqs. (12), (16)
+    cone_angle_rad: float = math.radians(60.0)  # alpha, eq. (15); must be >= alpha_min
+    obstacle_margin_m: float = 0.15           # delta, eq. (9)
+    contact_speed_m_s: float = 0.3            # upward tip speed at the anchor (closure needs 9 N)
+    nominal_speed_m_s: float = 0.5            # T_max = distance / this (sec. III)
+    max_iterations: int = 1000                # IPOPT typically converges well within this
+    solver: str = "ipopt"                     # "ipopt" (paper) or "fatrop"
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    center_m: tuple[float, float, float]      # ENU
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    anchor_m: tuple[float, float, float]      # p_anch, ENU
+    diameter_m: float
+    axis_rad: float = math.pi / 2             # horizontal cylinder axis, ENU CCW from east (90 deg = north)
+    dwell_s: float = 5.0                      # time to stay perched
+
+
+@dataclass(frozen=True)
+class PerchSettings:
+    """Contact detection, confirmation and retries (executor)."""
+
+    push_above_anchor_m: float = 0.05         # keep pushing past the anchor so closure sees >= 9 N
+    contact_timeout_margin_s: float = 2.0     # no contact by T + this -> retreat and retry
+    confirm_thrust_fraction: float = 0.3      # ramp thrust to this share of hover; a perched drone stays up
+    confirm_duration_s: float = 1.5
+    retreat_below_anchor_m: float = 1.0       # safe point under the anchor to retry from
+    max_retries: int = 2
+    dwell_thrust_fraction: float = 0.0        # 0 = motors idle while perched
+
+
+@dataclass(frozen=True)
+class ReleaseSettings:
+    """Yaw-open and unwind (sec. II-B, Fig. 4)."""
+
+    yaw_rate_rad_s: float = math.radians(45.0)   # constant yaw rate that winds the cable
+    stall_time_s: float = 1.0                  # t_d: yaw unchanged this long -> gripper open
+    stall_rate_rad_s: float = math.radians(3.0)  # "unchanged": |yaw rate| below this
+    max_yaw_rad: float = math.radians(540.0)   # guard: never wind further than this
+    max_time_s: float = 20.0                   # guard: give up opening after this
+    spool_up_s: float = 1.5                    # ramp to hover thrust before yawing
+    detach_descent_m: float = 0.8              # descend this far below the anchor to clear it
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    setpoint_timeout_s: float = 0.2           # watchdog: newest setpoint older than this -> hold
+    abort_in_flight: str = "land"             # "land" or "rtl"
+    abort_perched: str = "stay"               # "stay" perched, or "release" (open and detach)
+    abort_opening: str = "finish"             # "finish" the opening or "hold" (stay perched)
+    takeoff_timeout_s: float = 30.0
+    ready_timeout_s: float = 90.0             # wait this long for the autopilot to be armable
+    min_battery_pct: float = 30.0
+    gcs_sysid: int = 1                        # our MAVLink sysid, the one the autopilot's GCS failsafe watches
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    vehicle: VehicleLimits
+    gripper: GripperGeometry
+    planner: PlannerSettings
+    perch: PerchSettings
+    release: ReleaseSettings
+    safety: SafetySettings
+    start_m: tuple[float, float, float]
+    targets: tuple[Target, ...]
+    obstacles: tuple[Obstacle, ...] = ()
+    source: str = ""                          # file it was read from
+
+    def z_gate_m(self, target: Target) -> float:
+        return target.anchor_m[2] - self.planner.z_gate_below_anchor_m

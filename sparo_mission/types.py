@@ -1,0 +1,92 @@
+"""Small value types shared by the executor, the phases and the vehicle port.
+
+Everything here is in the application's frames: world ENU (x east, y north, z up, metres, origin
+at home), body FLU (x forward, y left, z up). The only place that knows about NED/FRD is
+`sparo_mission.frames`, used by the vehicle link.
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # (w, x, y, z), body FLU -> world ENU
+
+
+class Outcome(enum.Enum):
+    """Result of a mission, a phase, or a step; mapped to exit codes by the CLI."""
+
+    COMPLETED = "completed"
+    ABORTED = "aborted"
+    FAILED = "failed"
+
+
+class ExitCode(enum.IntEnum):
+    """Exit codes fixed by conventions.md."""
+
+    OK = 0
+    INVALID_INPUT = 2
+    VEHICLE_UNUSABLE = 3
+    ABORTED = 4
+    FAILED_IN_FLIGHT = 5
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Latest telemetry, ENU/FLU. `stamp_s` is the local monotonic time it was received."""
+
+    stamp_s: float = 0.0
+    p_m: Vec3 = (0.0, 0.0, 0.0)
+    v_m_s: Vec3 = (0.0, 0.0, 0.0)
+    q: Quat = (1.0, 0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0                     # ENU yaw: 0 = nose east, positive counter-clockwise
+    w_rad_s: Vec3 = (0.0, 0.0, 0.0)          # body rates, FLU
+    armed: bool = False
+    mode: str = "UNKNOWN"                    # ArduCopter mode name, e.g. "GUIDED", "BRAKE", "LOITER"
+    in_air: bool = False
+    battery_pct: float = float("nan")
+    battery_v: float = float("nan")
+    link_ok: bool = False
+    home_set: bool = False
+    armable: bool = False                    # autopilot reports prearm OK and a usable position estimate
+
+
+@dataclass(frozen=True)
+class PositionTarget:
+    """Position + velocity + acceleration + yaw (or yaw rate) setpoint, ENU."""
+
+    p_m: Vec3
+    v_m_s: Vec3 = (0.0, 0.0, 0.0)
+    a_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    yaw_rad: float | None = 0.0              # None: use yaw_rate_rad_s instead
+    yaw_rate_rad_s: float | None = None
+
+
+@dataclass(frozen=True)
+class RateThrustTarget:
+    """Body rates (FLU) + collective thrust [N]; the link converts thrust to the autopilot's units."""
+
+    w_rad_s: Vec3
+    thrust_n: float
+
+
+Setpoint = PositionTarget | RateThrustTarget
+
+
+@dataclass(frozen=True)
+class PreflightCheck:
+    name: str
+    ok: bool
+    detail: str = ""
+
+
+@dataclass
+class PreflightReport:
+    checks: list[PreflightCheck] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok for c in self.checks)
+
+    def failures(self) -> list[PreflightCheck]:
+        return [c for c in self.checks if not c.ok]

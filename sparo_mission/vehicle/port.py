@@ -1,0 +1,48 @@
+"""The vehicle port: what the executor needs from a vehicle, in ENU/FLU.
+
+One implementation talks MAVLink through MAVSDK (`mavsdk_link.py`); tests may use others.
+The port never resends on its own: a setpoint is sent once per `send()`, so a stalled
+executor is visible to the autopilot (and to our watchdog) instead of being masked.
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+from sparo_mission.types import PreflightReport, Setpoint, VehicleState
+
+
+class VehiclePort(Protocol):
+    async def connect(self, url: str, timeout_s: float) -> None:
+        """Connect, discover the autopilot, request every telemetry stream. Raises on failure."""
+
+    async def close(self) -> None: ...
+
+    @property
+    def state(self) -> VehicleState:
+        """Latest telemetry (only the newest value of each stream is kept)."""
+
+    async def wait_ready(self, timeout_s: float) -> None:
+        """Wait until the autopilot is armable (estimator, home, prearm), reporting what it waits for."""
+
+    async def preflight(self) -> PreflightReport:
+        """Link, health/prearm, estimator, battery, home, and the ArduPilot parameters we rely on."""
+
+    async def arm(self) -> None: ...
+
+    async def disarm(self) -> None: ...
+
+    async def takeoff(self, altitude_m: float) -> None:
+        """GUIDED takeoff to `altitude_m` above home (returns once commanded, not when reached)."""
+
+    async def start_guided(self, first: Setpoint) -> None:
+        """Send `first` and switch to GUIDED so setpoints are obeyed."""
+
+    def send(self, setpoint: Setpoint) -> None:
+        """Validate (finite, inside limits) and send one setpoint now. Raises ValueError if invalid."""
+
+    async def hold(self) -> None:
+        """Stop following setpoints and hold position (BRAKE)."""
+
+    async def land(self) -> None: ...
+
+    async def return_to_launch(self) -> None: ...
