@@ -49,6 +49,9 @@ class VehicleState:
     link_ok: bool = False
     home_set: bool = False
     armable: bool = False                    # autopilot reports prearm OK and a usable position estimate
+    link_age_s: float = float("inf")         # seconds since the newest message from the autopilot
+    mode_external: bool = False              # the mode changed to one we did not command (pilot, GCS,
+                                             # autopilot failsafe) since we last commanded one
 
 
 @dataclass(frozen=True)

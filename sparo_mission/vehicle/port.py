@@ -11,6 +11,11 @@ from typing import Protocol
 from sparo_mission.types import PreflightReport, Setpoint, VehicleState
 
 
+class VehicleError(RuntimeError):
+    """The vehicle or the link cannot do what was asked (no autopilot, command refused, not ready).
+    The message is one clear line for the operator."""
+
+
 class VehiclePort(Protocol):
     async def connect(self, url: str, timeout_s: float) -> None:
         """Connect, discover the autopilot, request every telemetry stream. Raises on failure."""
@@ -42,6 +47,10 @@ class VehiclePort(Protocol):
 
     async def hold(self) -> None:
         """Stop following setpoints and hold position (BRAKE)."""
+
+    def hold_now(self) -> None:
+        """Synchronous BRAKE, callable from any thread while the event loop is frozen (the
+        watchdog thread's path). May block until the autopilot answers."""
 
     async def land(self) -> None: ...
 

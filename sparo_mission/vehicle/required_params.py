@@ -1,0 +1,302 @@
+"""The ArduCopter parameters sparo-mission relies on, as data, and the preflight check over them.
+
+This table is the single source of truth: `sitl/params/sparo-arducopter.parm` (ArduCopter 4.8
+names) and `sitl/params/sparo-arducopter-legacy.parm` (pre-4.8 names, e.g. a Cube Orange+ on a
+stable 4.x release) are generated from it (`python -m sparo_mission.vehicle.required_params
+--write sitl/params`) and a test keeps them in step.
+
+Parameter names changed in ArduCopter 4.8 (../docs/mavsdk-ardupilot.md); some renamed
+parameters also changed units (WPNAV_SPEED cm/s -> WP_SPD m/s). Each entry names both and the
+scale from the legacy unit to ours, so one requirement covers both firmwares.
+
+Use from the vehicle link's preflight:
+
+    read = {name: value for every parameter read from the vehicle (either naming)}
+    problems = check_params(read, gcs_sysid=mission.safety.gcs_sysid)
+    # [] -> ok; otherwise one line per parameter: the name as the vehicle has it, its value,
+    # what we expect and why.
+
+`names_to_read()` lists the names worth asking for (both namings; a vehicle has one of them).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+Predicate = Callable[[float, Mapping[str, float]], bool]
+
+
+@dataclass(frozen=True)
+class RequiredParam:
+    """One parameter: `value` is what the shipped .parm file sets (in the 4.8 unit);
+    `ok(value, all_values)` decides whether a vehicle's value is acceptable (default: equal);
+    `expect` says in words what is accepted (for the message)."""
+
+    name: str                      # ArduCopter 4.8 name
+    legacy: str | None             # pre-4.8 name (None: unchanged)
+    value: float                   # value written to the .parm file, 4.8 unit
+    reason: str                    # why sparo-mission needs it (goes into the .parm comment)
+    legacy_scale: float = 1.0      # legacy value = 4.8 value * legacy_scale (cm/s vs m/s: 100)
+    ok: Predicate | None = None    # None: must equal `value`
+    expect: str = ""               # wording of the predicate, e.g. ">= 3500"
+    required: bool = True          # False: advisory (written to the file, checked only on request)
+    unit: str = ""                 # unit of `value` (4.8), shown in the .parm comment
+    legacy_unit: str = ""          # unit of the legacy parameter when it differs
+
+    def accepts(self, value_48: float, values: Mapping[str, float]) -> bool:
+        if not math.isfinite(value_48):
+            return False
+        if self.ok is None:
+            return abs(value_48 - self.value) <= 1e-6 * max(1.0, abs(self.value))
+        return bool(self.ok(value_48, values))
+
+    def legacy_name(self) -> str:
+        return self.legacy or self.name
+
+
+def _bits_set(mask: int) -> Predicate:
+    return lambda v, _all: (int(round(v)) & mask) == mask
+
+
+def _between(lo: float, hi: float) -> Predicate:
+    return lambda v, _all: lo <= v <= hi
+
+
+def _at_least(lo: float) -> Predicate:
+    return lambda v, _all: v >= lo
+
+
+def _one_of(*allowed: float) -> Predicate:
+    return lambda v, _all: any(abs(v - a) < 1e-6 for a in allowed)
+
+
+def _positive(v: float, _all: Mapping[str, float]) -> bool:
+    return v > 0.0
+
+
+def _below_low_volt(v: float, values: Mapping[str, float]) -> bool:
+    low = _lookup(values, "BATT_LOW_VOLT", None)
+    return v > 0.0 and (low is None or v < low[1])
+
+
+# GCS failsafe actions that bring the vehicle down where it is or home; not 0 (off) nor
+# 2 (continue the mission in AUTO, deprecated). 5 = LAND is what we ship: RTL first climbs to
+# RTL_ALT, which under a branch means climbing into it.
+_FS_ACTIONS_OK = (1, 3, 4, 5, 6, 7)
+# Battery failsafe actions: anything but 0 (none) and 5 (terminate = motors off in the air).
+_BATT_ACTIONS_OK = (1, 2, 3, 4, 6, 7)
+
+
+def _gcs_sysid_param(gcs_sysid: int) -> RequiredParam:
+    return RequiredParam(
+        "MAV_GCS_SYSID", "SYSID_MYGCS", gcs_sysid,
+        "the GCS failsafe only watches heartbeats from this sysid: it must be the companion's "
+        f"(sparo-mission = sysid {gcs_sysid}), so the autopilot reacts if this process dies")
+
+
+def table(gcs_sysid: int = 1) -> list[RequiredParam]:
+    """Every parameter we rely on. `gcs_sysid`: the companion's MAVLink system id (SafetySettings)."""
+    stream = "the link also requests this with SET_MESSAGE_INTERVAL after every connect"
+    rows = [
+        # -- guided-mode setpoints -------------------------------------------------------------
+        RequiredParam("GUID_OPTIONS", None, 8,
+                      "bit 3 (8): SET_ATTITUDE_TARGET thrust is normalised thrust, not a climb-rate "
+                      "demand; perch confirm, dwell and yaw-open send thrust",
+                      ok=_bits_set(8), expect="bit 3 (8) set"),
+        RequiredParam("GUID_TIMEOUT", None, 1.0,
+                      "seconds after the last velocity/accel/rate setpoint before Guided stops "
+                      "following it: short, so a dead companion does not leave the vehicle yawing "
+                      "or sliding for the 3 s default",
+                      ok=_between(0.1, 1.0), expect="0.1 .. 1.0 s"),
+        # -- the companion is the GCS for the failsafe ----------------------------------------
+        RequiredParam("FS_GCS_ENABLE", None, 5,
+                      "GCS failsafe on (5 = LAND): if the companion's heartbeats stop the autopilot "
+                      "lands instead of holding the last setpoint",
+                      ok=_one_of(*_FS_ACTIONS_OK), expect="enabled: one of 1,3,4,5,6,7 (5 = LAND shipped)"),
+        _gcs_sysid_param(gcs_sysid),
+        RequiredParam("FS_GCS_TIMEOUT", None, 2.0,
+                      "seconds without companion heartbeats before the GCS failsafe fires "
+                      "(ArduCopter minimum is 2)",
+                      ok=_between(2.0, 3.0), expect="2 .. 3 s"),
+        # -- battery failsafe ---------------------------------------------------------------
+        RequiredParam("BATT_MONITOR", None, 4,
+                      "battery voltage+current monitor (4 = analog, Cube power brick): the battery "
+                      "failsafe and the telemetry battery % need it",
+                      ok=lambda v, _a: v != 0, expect="not 0 (a monitor configured)"),
+        RequiredParam("BATT_LOW_VOLT", None, 14.0,
+                      "low-battery failsafe threshold [V] (4S pack: 3.5 V/cell); 0 disables it",
+                      ok=_positive, expect="> 0 V (enabled)"),
+        RequiredParam("BATT_CRT_VOLT", None, 13.2,
+                      "critical-battery failsafe threshold [V] (4S: 3.3 V/cell), below BATT_LOW_VOLT",
+                      ok=_below_low_volt, expect="> 0 V and below BATT_LOW_VOLT"),
+        RequiredParam("BATT_FS_LOW_ACT", None, 1,
+                      "low battery -> LAND (1): RTL would climb into the perch structure",
+                      ok=_one_of(*_BATT_ACTIONS_OK), expect="an action, not 0 (none) or 5 (terminate)"),
+        RequiredParam("BATT_FS_CRT_ACT", None, 1,
+                      "critical battery -> LAND (1)",
+                      ok=_one_of(*_BATT_ACTIONS_OK), expect="an action, not 0 (none) or 5 (terminate)"),
+        # -- speeds the autopilot uses on its own (takeoff, land, failsafe) ----------------------
+        RequiredParam("LAND_SPD_MS", "LAND_SPEED", 0.5,
+                      "final landing descent: gentle, the gripper hangs below the frame",
+                      legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_between(0.3, 0.7), expect="0.3 .. 0.7 m/s"),
+        RequiredParam("WP_SPD", "WPNAV_SPEED", 3.0,
+                      "horizontal speed limit Guided takes for its position controller: at "
+                      "least the planner's v_max (2 m/s) plus room to correct",
+                      legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_at_least(2.5), expect=">= 2.5 m/s"),
+        RequiredParam("WP_SPD_UP", "WPNAV_SPEED_UP", 2.5,
+                      "climb limit in Guided and takeoff: the approach climbs to the anchor "
+                      "from below",
+                      legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_at_least(2.0), expect=">= 2.0 m/s"),
+        RequiredParam("WP_SPD_DN", "WPNAV_SPEED_DN", 1.5,
+                      "descent limit in Guided (retreat, detach)",
+                      legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_at_least(1.0), expect=">= 1.0 m/s"),
+        RequiredParam("ANGLE_MAX", None, 4000,
+                      "lean limit [cdeg]: at least the planner's max tilt (35 deg) so the autopilot "
+                      "does not clip the planned attitude",
+                      ok=_at_least(3500), expect=">= 3500 cdeg"),
+        # -- telemetry link (Cube TELEM2) -------------------------------------------------------
+        RequiredParam("SERIAL2_PROTOCOL", None, 2,
+                      "TELEM2 speaks MAVLink 2 to the companion (Cube Orange+ wiring)", required=False),
+        RequiredParam("SERIAL2_BAUD", None, 921,
+                      "TELEM2 at 921600 baud: 100 Hz PVA setpoints are ~6.5 kB/s plus telemetry",
+                      required=False),
+    ]
+    # Stream rates [Hz] on MAVLink channel 0 (SITL serial0 / USB) and 2 (TELEM2 when TELEM1 is
+    # MAVLink too). Advisory: ArduCopter streams nothing until asked, the link asks itself.
+    for legacy_prefix, prefix in (("SR0_", "MAV1_"), ("SR2_", "MAV3_")):
+        for suffix, hz, what in (("POSITION", 50, "LOCAL_POSITION_NED, GLOBAL_POSITION_INT"),
+                                 ("EXTRA1", 50, "ATTITUDE (body rates)"),
+                                 ("EXTRA2", 10, "VFR_HUD"),
+                                 ("EXTRA3", 4, "BATTERY_STATUS, EKF_STATUS_REPORT"),
+                                 ("EXT_STAT", 4, "SYS_STATUS, EXTENDED_SYS_STATE")):
+            rows.append(RequiredParam(prefix + suffix, legacy_prefix + suffix, hz,
+                                      f"{what} at {hz} Hz; {stream}", required=False))
+    return rows
+
+
+def _lookup(values: Mapping[str, float], name: str, legacy: str | None,
+            legacy_scale: float = 1.0) -> tuple[str, float, float] | None:
+    """(name as the vehicle has it, raw value, value in the 4.8 unit) or None."""
+    if name in values:
+        v = float(values[name])
+        return name, v, v
+    if legacy and legacy in values:
+        v = float(values[legacy])
+        return legacy, v, v / legacy_scale
+    return None
+
+
+def names_to_read(gcs_sysid: int = 1, include_advisory: bool = False) -> list[str]:
+    """Both namings of every parameter to fetch; a vehicle answers one of each pair."""
+    out: list[str] = []
+    for p in table(gcs_sysid):
+        if p.required or include_advisory:
+            out.append(p.name)
+            if p.legacy:
+                out.append(p.legacy)
+    return out
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def check_params(read: Mapping[str, float], *, gcs_sysid: int = 1,
+                 include_advisory: bool = False) -> list[str]:
+    """One message per parameter that is missing or differs; [] when all are as we need.
+
+    `read`: parameter name -> value as read from the vehicle, with whichever naming it has
+    (4.8 or legacy). Values are compared in the 4.8 unit (legacy cm/s are divided by 100).
+    """
+    values = {str(k): float(v) for k, v in read.items()}
+    # Predicates that look at another parameter read it in the 4.8 naming.
+    normalised = dict(values)
+    for p in table(gcs_sysid):
+        found = _lookup(values, p.name, p.legacy, p.legacy_scale)
+        if found:
+            normalised[p.name] = found[2]
+    problems: list[str] = []
+    for p in table(gcs_sysid):
+        if not (p.required or include_advisory):
+            continue
+        found = _lookup(values, p.name, p.legacy, p.legacy_scale)
+        if found is None:
+            alt = f" (or {p.legacy})" if p.legacy else ""
+            problems.append(f"{p.name}{alt}: not found on the vehicle; expected {_fmt(p.value)}: {p.reason}")
+            continue
+        vehicle_name, raw, v48 = found
+        if p.accepts(v48, normalised):
+            continue
+        scale = p.legacy_scale if vehicle_name != p.name else 1.0
+        expected = _fmt(p.value * scale) if not p.expect else (
+            p.expect if scale == 1.0 else f"{p.expect} (x{_fmt(scale)} in {vehicle_name} units)")
+        problems.append(f"{vehicle_name} = {_fmt(raw)}, expected {expected}: {p.reason}")
+    return problems
+
+
+# ------------------------------------------------------------------------------- .parm files
+
+def parm_text(legacy: bool = False, gcs_sysid: int = 1) -> str:
+    """The .parm file (Mission Planner / MAVProxy `param load` format: NAME VALUE, # comments)."""
+    which = "pre-4.8 (stable 4.x, e.g. Cube Orange+)" if legacy else "4.8 and later"
+    lines = [
+        f"# sparo-mission: ArduCopter parameters it relies on, {which} names.",
+        "# Generated from sparo_mission/vehicle/required_params.py - edit the table there and run",
+        "#   python -m sparo_mission.vehicle.required_params --write sitl/params",
+        "# Load with MAVProxy `param load FILE`, Mission Planner (Config > Full Parameter List > Load",
+        "# from file), or SITL `--defaults copter.parm,FILE`. `run` checks the required ones before arming.",
+        "",
+    ]
+    for p in table(gcs_sysid):
+        name = p.legacy_name() if legacy else p.name
+        value = p.value * (p.legacy_scale if legacy and p.legacy else 1.0)
+        tag = "" if p.required else "[advisory] "
+        unit = (p.legacy_unit or p.unit) if legacy and p.legacy else p.unit
+        unit = f"[{unit}] " if unit else ""
+        lines.append(f"{name:<18} {_fmt(value):<8} # {unit}{tag}{p.reason}")
+    return "\n".join(lines) + "\n"
+
+
+def write_parm_files(directory: str | Path) -> tuple[Path, Path]:
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    new, old = d / "sparo-arducopter.parm", d / "sparo-arducopter-legacy.parm"
+    new.write_text(parm_text(legacy=False), encoding="utf-8")
+    old.write_text(parm_text(legacy=True), encoding="utf-8")
+    return new, old
+
+
+def read_parm_file(path: str | Path) -> dict[str, float]:
+    """NAME VALUE pairs of a .parm file (comma or whitespace separated, # comments)."""
+    out: dict[str, float] = {}
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.replace(",", " ").split()
+        if len(parts) >= 2:
+            out[parts[0]] = float(parts[1])
+    return out
+
+
+def _main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="write or check sparo-mission's ArduCopter .parm files")
+    ap.add_argument("--write", metavar="DIR", help="(re)generate the two .parm files in DIR")
+    ap.add_argument("--check", metavar="PARM", help="check a vehicle's saved parameter file")
+    args = ap.parse_args(argv)
+    if args.write:
+        for path in write_parm_files(args.write):
+            print(path)
+    if args.check:
+        problems = check_params(read_parm_file(args.check))
+        for line in problems:
+            print(line)
+        return 1 if problems else 0
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
