@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# Start a user-provided ArduCopter SITL binary (ArduPilot's own multicopter physics, --model quad)
+# with sparo-mission's parameter file, on loopback, for `sparo-mission run MISSION --connect URL`.
+#
+#   sitl/run_arducopter.sh ARDUCOPTER_BINARY [--tcp|--udp] [--instance N] [--model quad|+]
+#                          [--legacy] [--speedup X] [--home LAT,LON,ALT,HDG] [--wipe] [--dry]
+#
+#   --tcp (default)  MAVLink on SERIAL0 as a TCP server on 127.0.0.1:5760+10*N
+#                    -> sparo-mission run MISSION --connect tcpout://127.0.0.1:5760
+#   --udp            SERIAL0 as a UDP client sending to 127.0.0.1:14550+10*N
+#                    -> sparo-mission run MISSION --connect udpin://127.0.0.1:14550
+#   --instance N     ArduPilot's -I N: shifts every port by 10*N and uses its own eeprom
+#   --legacy         the binary is pre-4.8 (SYSID_MYGCS, WPNAV_SPEED ... names)
+#   --wipe           start from default parameters (eeprom.bin wiped), then load ours
+#   --dry            print the command instead of running it
+#
+# The binary keeps its parameters in eeprom.bin in the working directory; this script runs it in
+# sitl/run/instance-N/ so runs do not mix. The JSON-physics (sparo-sim lockstep) case is
+# sitl/run_arducopter_json.sh, not this script.
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+usage() { sed -n '5,12p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+
+[[ $# -ge 1 ]] || usage
+binary="$1"; shift
+[[ -x "$binary" ]] || { echo "run_arducopter.sh: not an executable: $binary" >&2; exit 2; }
+
+transport=tcp instance=0 model=quad legacy=0 speedup=1 wipe=0 dry=0
+home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --tcp) transport=tcp ;;
+    --udp) transport=udp ;;
+    --instance) instance="${2:?--instance needs N}"; shift ;;
+    --model) model="${2:?--model needs quad or +}"; shift ;;
+    --legacy) legacy=1 ;;
+    --speedup) speedup="${2:?}"; shift ;;
+    --home) home="${2:?}"; shift ;;
+    --wipe) wipe=1 ;;
+    --dry) dry=1 ;;
+    -h|--help) usage ;;
+    *) echo "run_arducopter.sh: unknown option $1" >&2; usage ;;
+  esac
+  shift
+done
+[[ "$instance" =~ ^[0-9]+$ ]] || { echo "run_arducopter.sh: --instance must be a number" >&2; exit 2; }
+case "$model" in quad|+) ;; *) echo "run_arducopter.sh: --model must be quad or +" >&2; exit 2 ;; esac
+
+params="$here/params/sparo-arducopter.parm"
+(( legacy )) && params="$here/params/sparo-arducopter-legacy.parm"
+frame_params="$here/params/sitl-quad.parm"
+defaults="$frame_params,$params"
+rundir="$here/run/instance-$instance"
+(( dry )) || mkdir -p "$rundir"
+if [[ "$model" == "+" ]]; then
+  # FRAME_TYPE 0 (plus) for the + model: a later file in --defaults overrides an earlier one.
+  (( dry )) || echo "FRAME_TYPE 0  # plus frame for --model +" >"$rundir/frame-plus.parm"
+  defaults="$defaults,$rundir/frame-plus.parm"
+fi
+
+if [[ "$transport" == tcp ]]; then
+  port=$((5760 + 10 * instance))
+  # tcp:0 = TCP server on 5760 + 10*I. Given explicitly (without ":wait", which is SITL's
+  # default for serial0) the autopilot boots at once, so GPS/EKF are ready (~40 s at 1x) by the
+  # time the mission connects; `preflight` waits for readiness either way.
+  serial0="tcp:0"
+  connect="tcpout://127.0.0.1:$port"
+else
+  port=$((14550 + 10 * instance))
+  serial0="udpclient:127.0.0.1:$port"
+  connect="udpin://127.0.0.1:$port"
+fi
+
+cmd=("$binary" --model "$model" --speedup "$speedup" -I "$instance" --home "$home"
+     --defaults "$defaults" --serial0 "$serial0")
+(( wipe )) && cmd+=(--wipe)
+
+echo "ArduCopter SITL instance $instance, model $model, parameters $(basename "$params")" >&2
+echo "connect with: sparo-mission run MISSION --connect $connect" >&2
+if (( dry )); then printf '%q ' "${cmd[@]}"; echo; exit 0; fi
+
+cd "$rundir"
+exec "${cmd[@]}"

@@ -1,0 +1,633 @@
+"""Flight report from a `flight.jsonl`: one PNG in the style of the SPARO paper's Figs. 11 and 12,
+and a small self-contained HTML page (the PNG embedded, the phase table, the events, key numbers).
+
+    make_report(log_path, out_dir) -> (png_path, html_path)
+    main_report(argv) -> exit code        `sparo-mission report LOG [--out DIR]`
+    report_command(log, out) -> exit code the same, for a CLI that already parsed its arguments
+
+Panels: reference (setpoints, dashed) against measured (telemetry, solid) position x/y/z,
+velocity, body rates and commanded thrust, over coloured phase bands; the x-z path with the
+anchor(s) and the approach cone (eq. 15: z = z_anch - tan(alpha) rho); yaw and yaw rate during
+yaw_open/unwind with the opening time t_o marked (Fig. 12); the phase timeline with the events.
+
+Every plotted line carries a `gid` ("ref_p_x", "meas_v_z", "yaw_meas" ...) so tests can check that
+what is drawn is what the log says. Uses matplotlib's object API (no pyplot, no global backend):
+safe to call from any thread or process, Agg rendering.
+"""
+from __future__ import annotations
+
+import argparse
+import base64
+import html
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from sparo_mission.report.logreader import FlightData, LogError, Series, load_log
+
+PNG_NAME = "report.png"
+HTML_NAME = "report.html"
+
+PHASE_COLOURS = {
+    "preflight": "#bdbdbd", "takeoff": "#9ecae1", "approach": "#6baed6", "perch": "#fd8d3c",
+    "dwell": "#74c476", "yaw_open": "#9e9ac8", "unwind": "#dadaeb", "detach": "#fdd0a2",
+    "land": "#c6dbef", "done": "#f0f0f0", "abort": "#fb6a4a",
+}
+AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")         # x, y, z
+KEY_EVENTS = ("contact", "perch_confirmed", "retry", "retreat", "abort_requested", "opened", "not_opened",
+              "watchdog", "link_lost", "pilot_override", "battery_low", "no_contact", "give_up",
+              "confirm_failed", "detach_failed", "crash", "phase_error", "machine_error")
+
+
+# ------------------------------------------------------------------------------------ key numbers
+
+@dataclass
+class Anchor:
+    name: str
+    p_m: tuple[float, float, float]
+
+
+def _num(x: Any) -> float | None:
+    if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x):
+        return float(x)
+    return None
+
+
+def _norm(x: Any) -> float | None:
+    """A tip error given as a number or as a 3-vector."""
+    if isinstance(x, (list, tuple)):
+        vals = [_num(v) for v in x]
+        if vals and all(v is not None for v in vals):
+            return math.sqrt(sum(v * v for v in vals))  # type: ignore[operator]
+        return None
+    return _num(x)
+
+
+def _mission_info(data: FlightData) -> dict[str, Any]:
+    """Mission facts the log carries in a `mission` (or `plan`, `preflight`) event."""
+    info: dict[str, Any] = {}
+    for ev in data.events_named("mission", "plan", "mission_loaded", "config"):
+        for k, v in ev.items():
+            info.setdefault(k, v)
+    return info
+
+
+def cone_angle_deg(data: FlightData, fallback_deg: float | None) -> tuple[float | None, str]:
+    info = _mission_info(data)
+    for key, scale in (("cone_angle_deg", 1.0), ("alpha_deg", 1.0), ("cone_angle_rad", 180.0 / math.pi)):
+        v = _num(info.get(key))
+        if v is not None:
+            return v * scale, "log"
+    planner = info.get("planner")
+    if isinstance(planner, dict):
+        v = _num(planner.get("cone_angle_deg"))
+        if v is not None:
+            return v, "log"
+    return fallback_deg, "default" if fallback_deg is not None else "none"
+
+
+def anchors(data: FlightData, mission: Any = None) -> list[Anchor]:
+    found: dict[str, Anchor] = {}
+
+    def add(name: Any, p: Any) -> None:
+        if isinstance(p, (list, tuple)) and len(p) == 3 and all(_num(x) is not None for x in p):
+            key = str(name) if name is not None else f"anchor-{len(found) + 1}"
+            found.setdefault(key, Anchor(key, (float(p[0]), float(p[1]), float(p[2]))))
+
+    info = _mission_info(data)
+    for tgt in info.get("targets") or []:
+        if isinstance(tgt, dict):
+            add(tgt.get("name"), tgt.get("anchor_m"))
+    if isinstance(info.get("anchors_m"), dict):
+        for name, p in info["anchors_m"].items():
+            add(name, p)
+    for ev in data.events:
+        if "anchor_m" in ev:
+            add(ev.get("target"), ev.get("anchor_m"))
+    if mission is not None:
+        for tgt in getattr(mission, "targets", []):
+            add(tgt.name, tgt.anchor_m)
+    return list(found.values())
+
+
+def key_numbers(data: FlightData) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    info = _mission_info(data)
+    out["mission"] = info.get("mission") or info.get("name")
+    if data.result:
+        out["outcome"] = data.result.get("outcome")
+        out["reason"] = data.result.get("reason")
+    out["duration_s"] = data.t_end
+    contacts = data.events_named("contact")
+    if contacts:
+        c = contacts[0]
+        out["contact_t_s"] = c["t"]
+        out["tip_error_m"] = _norm(c.get("tip_error_norm_m", c.get("tip_error_m")))
+        out["contact_speed_m_s"] = _num(c.get("speed_m_s"))
+        out["contacts"] = len(contacts)
+    confirmed = data.first_event("perch_confirmed")
+    if confirmed:
+        out["perch_confirmed_t_s"] = confirmed["t"]
+    t_open = [(_num(s.fields.get("t_open_s")), s.target) for s in data.spans("unwind")]
+    t_open = [t for t in t_open if t[0] is not None]
+    if not t_open:
+        t_open = [(_num(e.get("t_open_s")), e.get("target")) for e in data.events_named("opened", "t_open")]
+        t_open = [t for t in t_open if t[0] is not None]
+    if t_open:
+        out["t_open_s"] = t_open[0][0]
+    out["retries"] = len(data.events_named("retry"))
+    stats = data.first_event("stream_stats")
+    if stats:
+        out["setpoint_period_p50_ms"] = _ms(stats.get("period_p50_s"))
+        out["setpoint_period_p99_ms"] = _ms(stats.get("period_p99_s"))
+        out["setpoints_sent"] = stats.get("sent")
+    elif len(data.setpoints) > 2:
+        dt = np.diff(data.setpoints.t)
+        dt = dt[dt > 0]
+        if dt.size:
+            out["setpoint_period_p50_ms"] = round(1e3 * float(np.percentile(dt, 50)), 2)
+            out["setpoint_period_p99_ms"] = round(1e3 * float(np.percentile(dt, 99)), 2)
+        out["setpoints_sent"] = len(data.setpoints)
+    rms = tracking_rms_m(data, "approach")
+    if rms is not None:
+        out["approach_tracking_rms_m"] = round(rms, 3)
+    if data.stats.skipped:
+        out["unreadable_lines"] = data.stats.skipped
+    return out
+
+
+def _ms(x: Any) -> float | None:
+    v = _num(x)
+    return None if v is None else round(1e3 * v, 2)
+
+
+def tracking_rms_m(data: FlightData, phase: str) -> float | None:
+    """RMS of |p_measured - p_reference| at the telemetry times inside `phase`."""
+    sp, tm = data.setpoints, data.telemetry
+    if not (sp.has("p") and tm.has("p")):
+        return None
+    ok = np.isfinite(sp.p).all(axis=1)
+    if ok.sum() < 2:
+        return None
+    errs = []
+    for span in data.spans(phase):
+        sel = (tm.t >= span.t_start) & (tm.t <= span.t_end) & np.isfinite(tm.p).all(axis=1)
+        if not sel.any():
+            continue
+        ref = np.column_stack([np.interp(tm.t[sel], sp.t[ok], sp.p[ok, i]) for i in range(3)])
+        errs.append(np.linalg.norm(tm.p[sel] - ref, axis=1))
+    if not errs:
+        return None
+    e = np.concatenate(errs)
+    return float(np.sqrt(np.mean(e * e)))
+
+
+# --------------------------------------------------------------------------------------- plotting
+
+def _bands(ax, data: FlightData) -> None:
+    for span in data.phases:
+        if span.t_end > span.t_start:
+            ax.axvspan(span.t_start, span.t_end, color=PHASE_COLOURS.get(span.phase, "#eeeeee"),
+                       alpha=0.35, lw=0, zorder=0)
+
+
+def _empty(ax, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.5")
+
+
+def _plot_xyz(ax, t: np.ndarray, vals: np.ndarray, *, gid: str, style: str, scale: float = 1.0,
+              labels: tuple[str, str, str] = ("x", "y", "z"), components=(0, 1, 2)) -> bool:
+    drawn = False
+    for i in components:
+        y = vals[:, i] * scale
+        if y.size and np.isfinite(y).any():
+            ax.plot(t, y, style, color=AXIS_COLOURS[i], lw=1.0 if style == "-" else 1.2,
+                    label=labels[i], gid=f"{gid}_{'xyz'[i]}")
+            drawn = True
+    return drawn
+
+
+def _ref_meas_panel(ax, data: FlightData, field: str, *, scale: float, ylabel: str, title: str) -> None:
+    _bands(ax, data)
+    a = _plot_xyz(ax, data.setpoints.t, getattr(data.setpoints, field), gid=f"ref_{field}", style="--",
+                  scale=scale, labels=("x ref", "y ref", "z ref"))
+    b = _plot_xyz(ax, data.telemetry.t, getattr(data.telemetry, field), gid=f"meas_{field}", style="-",
+                  scale=scale, labels=("x", "y", "z"))
+    if not (a or b):
+        _empty(ax, f"no {title.lower()} in this log")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title + "  (dashed: reference, solid: measured)", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    if a or b:
+        ax.legend(fontsize=7, ncol=2, loc="best")
+
+
+def _position_panel(ax, data: FlightData, i: int) -> None:
+    _bands(ax, data)
+    axis = "xyz"[i]
+    sp, tm = data.setpoints, data.telemetry
+    drawn = False
+    if sp.has("p") and np.isfinite(sp.p[:, i]).any():
+        ax.plot(sp.t, sp.p[:, i], "--", color="k", lw=1.2, label="reference", gid=f"ref_p_{axis}")
+        drawn = True
+    if tm.has("p") and np.isfinite(tm.p[:, i]).any():
+        ax.plot(tm.t, tm.p[:, i], "-", color=AXIS_COLOURS[i], lw=1.0, label="measured", gid=f"meas_p_{axis}")
+        drawn = True
+    if not drawn:
+        _empty(ax, "no position in this log")
+    else:
+        ax.legend(fontsize=7, loc="best")
+    ax.set_ylabel(f"{axis} [m]")
+    ax.set_title(f"position {axis} (ENU)", fontsize=9)
+    ax.grid(True, alpha=0.3)
+
+
+def _thrust_panel(ax, data: FlightData) -> None:
+    _bands(ax, data)
+    sp = data.setpoints
+    if sp.has("thrust_n"):
+        ax.plot(sp.t, sp.thrust_n, "-", color="tab:purple", lw=1.0, label="commanded", gid="ref_thrust")
+        ax.legend(fontsize=7)
+    else:
+        _empty(ax, "no thrust setpoints in this log")
+    ax.set_ylabel("thrust [N]")
+    ax.set_title("collective thrust", fontsize=9)
+    ax.grid(True, alpha=0.3)
+
+
+def _rotate(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rotate body vector r by unit quaternions q (N, 4: w, x, y, z) -> (N, 3)."""
+    w, x, y, z = q[:, 0:1], q[:, 1:2], q[:, 2:3], q[:, 3:4]
+    u = np.concatenate([x, y, z], axis=1)
+    uv = np.cross(u, np.broadcast_to(r, u.shape))
+    return r + 2.0 * (w * uv + np.cross(u, uv))
+
+
+def _xz_panel(ax, data: FlightData, anchor_list: list[Anchor], cone_deg: float | None, cone_src: str,
+              tip_offset_m: tuple[float, float, float] | None) -> None:
+    sp, tm = data.setpoints, data.telemetry
+    drawn = False
+    if sp.has("p"):
+        ax.plot(sp.p[:, 0], sp.p[:, 2], "--", color="k", lw=1.2, label="reference", gid="ref_xz")
+        drawn = True
+    if tm.has("p"):
+        ax.plot(tm.p[:, 0], tm.p[:, 2], "-", color="tab:blue", lw=1.0, label="measured", gid="meas_xz")
+        drawn = True
+        if tip_offset_m is not None and tm.has("q"):
+            ok = np.isfinite(tm.q).all(axis=1) & np.isfinite(tm.p).all(axis=1)
+            if ok.any():
+                q = tm.q[ok] / np.linalg.norm(tm.q[ok], axis=1, keepdims=True)
+                tip = tm.p[ok] + _rotate(q, np.asarray(tip_offset_m, dtype=float))
+                ax.plot(tip[:, 0], tip[:, 2], ":", color="tab:orange", lw=1.0, label="gripper tip",
+                        gid="meas_tip_xz")
+    for k, c in enumerate(data.events_named("contact")):
+        near = _sample_at(tm, c["t"], tip_offset_m)
+        if near is not None:
+            ax.plot([near[0]], [near[2]], "x", color="tab:red", ms=8, mew=2,
+                    label="contact (tip)" if k == 0 else None, gid="contact_xz")
+    for k, anc in enumerate(anchor_list):
+        ax.plot([anc.p_m[0]], [anc.p_m[2]], "o", color="tab:green", ms=8, label="anchor" if k == 0 else None,
+                gid=f"anchor_{k}")
+        ax.annotate(anc.name, (anc.p_m[0], anc.p_m[2]), textcoords="offset points", xytext=(6, 6), fontsize=7)
+        if cone_deg is not None and 0.0 < cone_deg < 90.0:
+            rho = np.linspace(-1.0, 1.0, 3)
+            zc = anc.p_m[2] - math.tan(math.radians(cone_deg)) * np.abs(rho)
+            ax.plot(anc.p_m[0] + rho, zc, "-", color="tab:green", alpha=0.5, lw=1.0,
+                    label=f"cone alpha={cone_deg:.0f} deg ({cone_src})" if k == 0 else None, gid=f"cone_{k}")
+    if not drawn and not anchor_list:
+        _empty(ax, "no positions in this log")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m]")
+    ax.set_title("x-z path, anchor and approach cone", fontsize=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    if drawn or anchor_list:
+        ax.legend(fontsize=7, loc="best")
+
+
+def _sample_at(series: Series, t: float, tip_offset_m=None) -> np.ndarray | None:
+    """Measured position (the gripper tip's when the attitude is logged) nearest to time t."""
+    if len(series) == 0 or not series.has("p"):
+        return None
+    ok = np.isfinite(series.p).all(axis=1)
+    if not ok.any():
+        return None
+    idx = np.flatnonzero(ok)
+    j = idx[np.argmin(np.abs(series.t[idx] - t))]
+    q = series.q[j]
+    if tip_offset_m is not None and np.isfinite(q).all() and np.linalg.norm(q) > 0:
+        return series.p[j] + _rotate((q / np.linalg.norm(q))[None, :], np.asarray(tip_offset_m, float))[0]
+    return series.p[j]
+
+
+@dataclass
+class ReleaseWindow:
+    t_start: float               # yaw_open phase start
+    t_end: float                 # unwind phase end
+    t_yaw_start: float           # yaw_start event (else the phase start): t_o counts from here
+    t_open_s: float | None       # t_o
+    target: str | None
+
+
+def release_windows(data: FlightData) -> list[ReleaseWindow]:
+    out: list[ReleaseWindow] = []
+    for span in data.spans("yaw_open"):
+        # the unwind that follows this yaw_open (before the next yaw_open)
+        unwind = next((u for u in data.spans("unwind") if u.t_start >= span.t_start - 1e-9), None)
+        nxt_open = next((o for o in data.spans("yaw_open") if o.t_start > span.t_start), None)
+        if unwind is not None and nxt_open is not None and unwind.t_start > nxt_open.t_start:
+            unwind = None
+        end = unwind.t_end if unwind is not None else span.t_end
+        ys = next((e for e in data.events_named("yaw_start") if span.t_start <= e["t"] <= span.t_end), None)
+        t_open = _num(unwind.fields.get("t_open_s")) if unwind is not None else None
+        if t_open is None:
+            op = next((e for e in data.events_named("opened") if span.t_start <= e["t"] <= end), None)
+            t_open = _num(op.get("t_open_s")) if op else None
+        out.append(ReleaseWindow(span.t_start, end, ys["t"] if ys else span.t_start, t_open, span.target))
+    if not out:
+        for u in data.spans("unwind"):       # a log that starts mid-release
+            out.append(ReleaseWindow(u.t_start, u.t_end, u.t_start, _num(u.fields.get("t_open_s")), u.target))
+    return out
+
+
+def _yaw_panel(ax, data: FlightData) -> None:
+    windows = release_windows(data)
+    sp, tm = data.setpoints, data.telemetry
+    if not windows:
+        _bands(ax, data)
+        drawn = False
+        if tm.has("yaw_deg"):
+            ax.plot(tm.t, np.degrees(np.unwrap(np.radians(np.nan_to_num(tm.yaw_deg)))), "-", color="tab:blue",
+                    lw=1.0, label="yaw measured (unwrapped)", gid="yaw_flight_meas")
+            drawn = True
+        if sp.has("yaw_deg"):
+            ok = np.isfinite(sp.yaw_deg)
+            ax.plot(sp.t[ok], np.degrees(np.unwrap(np.radians(sp.yaw_deg[ok]))), "--", color="k", lw=1.0,
+                    label="yaw reference", gid="yaw_flight_ref")
+            drawn = True
+        if drawn:
+            ax.legend(fontsize=7, loc="best")
+        else:
+            _empty(ax, "no yaw in this log")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("yaw [deg]")
+        ax.grid(True, alpha=0.3)
+        ax.set_title("yaw over the flight (no yaw_open / unwind in this log)", fontsize=9)
+        return
+    _bands(ax, data)
+    axr = ax.twinx()
+    yaw_unwrapped = np.degrees(np.unwrap(np.radians(np.nan_to_num(tm.yaw_deg)))) if tm.has("yaw_deg") else None
+    for k, w in enumerate(windows):
+        first = k == 0
+        sel = (tm.t >= w.t_start) & (tm.t <= w.t_end)
+        if yaw_unwrapped is not None and sel.any():
+            base = yaw_unwrapped[sel][0]
+            ax.plot(tm.t[sel], yaw_unwrapped[sel] - base, "-", color="tab:blue", lw=1.2,
+                    label="yaw measured" if first else None, gid=f"yaw_meas_{k}")
+        if sel.any() and tm.has("w"):
+            axr.plot(tm.t[sel], np.degrees(tm.w[sel, 2]), "-", color="tab:orange", lw=0.9,
+                     label="yaw rate measured" if first else None, gid=f"yawrate_meas_{k}")
+        elif sel.sum() > 2 and yaw_unwrapped is not None:     # no body rates logged: d(yaw)/dt
+            axr.plot(tm.t[sel], np.gradient(yaw_unwrapped[sel], tm.t[sel]), "-", color="tab:orange", lw=0.9,
+                     label="yaw rate measured (d yaw/dt)" if first else None, gid=f"yawrate_meas_{k}")
+        ssel = (sp.t >= w.t_start) & (sp.t <= w.t_end)
+        rate_cmd = np.where(np.isfinite(sp.w[ssel, 2]), np.degrees(sp.w[ssel, 2]), sp.yaw_rate_deg_s[ssel])
+        if ssel.any() and np.isfinite(rate_cmd).any():
+            axr.plot(sp.t[ssel], rate_cmd, "--", color="tab:red", lw=1.0,
+                     label="yaw rate reference" if first else None, gid=f"yawrate_ref_{k}")
+            r = np.nan_to_num(rate_cmd)
+            ts = sp.t[ssel]
+            integrated = np.concatenate([[0.0], np.cumsum(0.5 * (r[1:] + r[:-1]) * np.diff(ts))])
+            ax.plot(ts, integrated, "--", color="tab:cyan", lw=1.0,
+                    label="yaw reference (integrated rate)" if first else None, gid=f"yaw_ref_{k}")
+        if w.t_open_s is not None:
+            t_o = w.t_yaw_start + w.t_open_s
+            ax.axvline(t_o, color="k", lw=1.2, ls="-.", gid=f"t_o_{k}")
+            ax.annotate(f"t_o = {w.t_open_s:.2f} s", (t_o, 1.0), xycoords=("data", "axes fraction"),
+                        xytext=(3, -12), textcoords="offset points", fontsize=8)
+    ax.set_xlim(windows[0].t_start - 0.5, windows[-1].t_end + 0.5)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("yaw - yaw at yaw_open start [deg]")
+    axr.set_ylabel("yaw rate [deg/s]")
+    ax.set_title("yaw and yaw rate during opening and unwinding (Fig. 12)", fontsize=9)
+    ax.grid(True, alpha=0.3)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = axr.get_legend_handles_labels()
+    if h1 or h2:
+        ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="best")
+
+
+def _timeline(ax, data: FlightData) -> None:
+    for span in data.phases:
+        width = max(span.t_end - span.t_start, 0.0)
+        ax.broken_barh([(span.t_start, width)], (0, 1), facecolors=PHASE_COLOURS.get(span.phase, "#eeeeee"),
+                       edgecolor="0.4", lw=0.5, gid=f"phase_{span.phase}")
+        if width > 0.03 * max(data.t_end, 1.0):
+            ax.text(span.t_start + width / 2, 0.5, span.phase, ha="center", va="center", fontsize=7)
+    last_t, level = -math.inf, 0
+    min_gap_s = 0.04 * max(data.t_end, 1.0)        # labels closer than this are stacked
+    for ev in data.events:
+        name = ev.get("event")
+        if name in KEY_EVENTS:
+            level = level + 1 if ev["t"] - last_t < min_gap_s else 0
+            last_t = ev["t"]
+            ax.axvline(ev["t"], ymin=0, ymax=1 / 2.2, color="tab:red", lw=1.0)
+            ax.text(ev["t"], 1.05 + 0.35 * (level % 3), str(name), fontsize=6.5, ha="left", va="bottom",
+                    color="tab:red")
+        else:
+            ax.plot([ev["t"]], [0.05], "|", color="0.3", ms=6)
+    ax.set_ylim(0, 2.2)
+    ax.set_yticks([])
+    ax.set_xlabel("mission time t [s]")
+    ax.set_xlim(0.0 if not data.phases else min(0.0, data.phases[0].t_start), max(data.t_end, 1e-3))
+    ax.set_title("phases and events", fontsize=9, loc="left")
+
+
+def _fmt_num(v: Any, unit: str = "", digits: int = 3) -> str:
+    n = _num(v)
+    return "-" if n is None else f"{n:.{digits}g}{unit}"
+
+
+def summary_line(k: dict[str, Any]) -> str:
+    parts = [f"outcome {k.get('outcome') or '?'}"]
+    if k.get("reason"):
+        parts[-1] += f" ({k['reason']})"
+    parts.append(f"duration {_fmt_num(k.get('duration_s'), ' s', 4)}")
+    if "contact_t_s" in k:
+        parts.append(f"contact at {_fmt_num(k['contact_t_s'], ' s', 4)}: tip error "
+                     f"{_fmt_num(k.get('tip_error_m'), ' m')}, speed {_fmt_num(k.get('contact_speed_m_s'), ' m/s')}")
+    if "t_open_s" in k:
+        parts.append(f"t_o {_fmt_num(k['t_open_s'], ' s')}")
+    if k.get("retries"):
+        parts.append(f"retries {k['retries']}")
+    if k.get("setpoint_period_p50_ms") is not None:
+        parts.append(f"setpoint period p50/p99 {_fmt_num(k.get('setpoint_period_p50_ms'))}/"
+                     f"{_fmt_num(k.get('setpoint_period_p99_ms'))} ms")
+    if "approach_tracking_rms_m" in k:
+        parts.append(f"approach RMS {k['approach_tracking_rms_m']} m")
+    return "   ".join(parts)
+
+
+def mission_from_log(data: FlightData) -> Any:
+    """The Mission the log names in its `mission` event (`source`: the YAML file), if that file
+    still loads; None otherwise. Gives anchors, cone angle and tip offset to logs without them."""
+    source = _mission_info(data).get("source")
+    if not isinstance(source, str) or not source or not Path(source).is_file():
+        return None
+    try:
+        from sparo_mission.mission import load
+
+        return load(source)
+    except Exception:  # an edited or invalid mission file: report without it
+        return None
+
+
+def build_figure(data: FlightData, mission: Any = None) -> Figure:
+    """The report figure (not saved). `mission`: optional Mission for anchors/cone/tip offset
+    when the log does not carry them (default: the mission file the log names, if it loads)."""
+    if mission is None:
+        mission = mission_from_log(data)
+    fallback_cone = None
+    tip_offset = None
+    if mission is not None:
+        fallback_cone = math.degrees(mission.planner.cone_angle_rad)
+        tip_offset = tuple(mission.gripper.tip_offset_m)
+    else:
+        try:
+            from sparo_mission.mission.config import GripperGeometry, PlannerSettings
+
+            fallback_cone = math.degrees(PlannerSettings().cone_angle_rad)
+            tip_offset = tuple(GripperGeometry().tip_offset_m)
+        except Exception:  # the report must render even if the config module changes
+            pass
+    info = _mission_info(data)
+    if isinstance(info.get("tip_offset_m"), (list, tuple)) and len(info["tip_offset_m"]) == 3:
+        tip_offset = tuple(float(x) for x in info["tip_offset_m"])
+    cone, cone_src = cone_angle_deg(data, fallback_cone)
+    anchor_list = anchors(data, mission)
+    k = key_numbers(data)
+
+    fig = Figure(figsize=(17, 12.5), dpi=100, layout="constrained")
+    gs = fig.add_gridspec(4, 3, height_ratios=[1.0, 1.0, 1.5, 0.45])
+    ax_p = [fig.add_subplot(gs[0, i]) for i in range(3)]
+    for i in range(3):
+        _position_panel(ax_p[i], data, i)
+    ax_v = fig.add_subplot(gs[1, 0], sharex=ax_p[0])
+    _ref_meas_panel(ax_v, data, "v", scale=1.0, ylabel="v [m/s]", title="Velocity (ENU)")
+    ax_w = fig.add_subplot(gs[1, 1], sharex=ax_p[0])
+    _ref_meas_panel(ax_w, data, "w", scale=180.0 / math.pi, ylabel="body rate [deg/s]", title="Body rates (FLU)")
+    ax_f = fig.add_subplot(gs[1, 2], sharex=ax_p[0])
+    _thrust_panel(ax_f, data)
+    ax_xz = fig.add_subplot(gs[2, 0])
+    _xz_panel(ax_xz, data, anchor_list, cone, cone_src, tip_offset)
+    ax_yaw = fig.add_subplot(gs[2, 1:])
+    _yaw_panel(ax_yaw, data)
+    ax_tl = fig.add_subplot(gs[3, :])
+    _timeline(ax_tl, data)
+    title = f"sparo-mission flight report - {k.get('mission') or data.path.parent.name or data.path.name}"
+    fig.suptitle(title + "\n" + summary_line(k), fontsize=11)
+    return fig
+
+
+# ------------------------------------------------------------------------------------------- html
+
+def _html_page(data: FlightData, k: dict[str, Any], png_bytes: bytes) -> str:
+    esc = html.escape
+    rows_k = "".join(f"<tr><th>{esc(str(n))}</th><td>{esc(str(v))}</td></tr>" for n, v in k.items() if v is not None)
+    rows_p = "".join(
+        f"<tr><td>{esc(s.phase)}</td><td>{esc(s.target or '')}</td><td>{s.t_start:.2f}</td>"
+        f"<td>{s.duration_s:.2f}</td><td>{esc(_brief(s.fields))}</td></tr>" for s in data.phases)
+    rows_e = "".join(
+        f"<tr><td>{e['t']:.2f}</td><td>{esc(str(e.get('event')))}</td>"
+        f"<td>{esc(_brief({x: y for x, y in e.items() if x not in ('t', 'kind', 'event')}))}</td></tr>"
+        for e in data.events if e.get("event") != "preflight_check" or not e.get("ok", True))
+    result = ""
+    if data.result:
+        result = f"<p><b>Result:</b> {esc(str(data.result.get('outcome')))} - {esc(str(data.result.get('reason')))}</p>"
+    b64 = base64.b64encode(png_bytes).decode("ascii")
+    name = esc(str(k.get("mission") or data.path.name))
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>sparo-mission report - {name}</title>
+<style>
+body{{font-family:system-ui,sans-serif;margin:1.5em;color:#222}}
+table{{border-collapse:collapse;margin:0.5em 0 1.5em}}
+td,th{{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:13px;vertical-align:top}}
+th{{background:#f4f4f4}} img{{max-width:100%;border:1px solid #ddd}}
+</style></head><body>
+<h1>Flight report - {name}</h1>
+<p>Log: <code>{esc(str(data.path))}</code></p>
+{result}
+<h2>Key numbers</h2><table>{rows_k}</table>
+<img alt="flight report figure" src="data:image/png;base64,{b64}">
+<h2>Phases</h2><table><tr><th>phase</th><th>target</th><th>start t [s]</th><th>duration [s]</th><th>fields</th></tr>{rows_p}</table>
+<h2>Events</h2><table><tr><th>t [s]</th><th>event</th><th>fields</th></tr>{rows_e}</table>
+</body></html>
+"""
+
+
+def _brief(fields: dict[str, Any]) -> str:
+    out = []
+    for k, v in fields.items():
+        if isinstance(v, float):
+            v = f"{v:.4g}"
+        elif isinstance(v, list):
+            v = "[" + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in v) + "]"
+        out.append(f"{k}={v}")
+    return " ".join(out)
+
+
+# ------------------------------------------------------------------------------------ entry points
+
+def make_report(log_path: str | Path, out_dir: str | Path | None = None, *, mission: Any = None,
+                dpi: int = 100) -> tuple[Path, Path]:
+    """Render `report.png` and `report.html` into `out_dir` (default: the log's directory).
+    Raises LogError if the log is missing or holds no flight-log line."""
+    import io
+
+    data = load_log(log_path)
+    out = Path(out_dir) if out_dir is not None else data.path.parent
+    out.mkdir(parents=True, exist_ok=True)
+    fig = build_figure(data, mission)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    png_bytes = buf.getvalue()
+    png_path, html_path = out / PNG_NAME, out / HTML_NAME
+    png_path.write_bytes(png_bytes)
+    html_path.write_text(_html_page(data, key_numbers(data), png_bytes), encoding="utf-8")
+    return png_path, html_path
+
+
+def report_command(log: str | Path, out: str | Path | None = None, mission: Any = None) -> int:
+    """Exit 0 with the two paths on stdout; 2 with one line on stderr if the log is unusable."""
+    try:
+        png, page = make_report(log, out, mission=mission)
+    except LogError as exc:
+        print(f"sparo-mission: report: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"sparo-mission: report: cannot write {out or Path(log).parent}: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
+    print(png)
+    print(page)
+    return 0
+
+
+def main_report(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="sparo-mission report", description="plot a flight log (Figs. 11/12 style)")
+    ap.add_argument("log", help="flight.jsonl (or the log directory holding it)")
+    ap.add_argument("--out", metavar="DIR", help="output directory (default: next to the log)")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:
+        return 2 if exc.code else 0
+    return report_command(args.log, args.out)
+
+
+if __name__ == "__main__":
+    sys.exit(main_report())

@@ -1,0 +1,137 @@
+"""Live status: plain line-per-event mode off a terminal, the rich view on one, the status text."""
+import io
+import json
+import time
+
+from rich.console import Console
+
+from sparo_mission.status import StatusView, format_status, replay_log
+
+PHASES = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_plain_mode_prints_phases_in_order_one_line_each():
+    out = io.StringIO()
+    view = StatusView(out)             # StringIO is not a TTY -> plain mode
+    assert not view.tty
+    with view:
+        for i, phase in enumerate(PHASES):
+            view.on_phase(phase, target="branch-1" if phase in ("approach", "perch") else None, t_s=float(i))
+            if phase == "perch":
+                view.on_event("contact", t_s=i + 0.5, tip_error_m=0.012, speed_m_s=0.21)
+            view.on_tick({"phase": phase, "t_s": float(i), "setpoint_rate_hz": 100.0})
+        view.echo("vehicle: GUIDED")
+    lines = [line for line in out.getvalue().splitlines() if line != "vehicle: GUIDED"]
+    assert "vehicle: GUIDED" in out.getvalue()
+    phase_lines = [line for line in lines if "  phase  " in line]
+    assert [line.split("  phase  ")[1].split()[0] for line in phase_lines] == PHASES
+    assert phase_lines[2].strip().startswith("2.00") and "target=branch-1" in phase_lines[2]
+    (contact,) = [line for line in lines if "  event  " in line]
+    assert "contact" in contact and "tip_error_m=0.012" in contact and contact.strip().startswith("3.50")
+    assert len(lines) == len(PHASES) + 1                              # ticks print nothing
+
+
+def test_snapshot_merges_ticks_phase_time_events_and_derived_rate():
+    clock = FakeClock()
+    view = StatusView(io.StringIO(), clock=clock)
+    view.on_phase("approach", target="branch-1")
+    view.on_tick({"mission": "m", "t_s": 12.0, "setpoints_sent": 1000, "battery_pct": 80.0})
+    clock.t += 2.0
+    view.on_tick({"mission": "m", "t_s": 14.0, "setpoints_sent": 1200, "battery_pct": 80.0, "link_age_s": 0.03})
+    view.on_event("plan", status="solved")
+    snap = view.snapshot()
+    assert snap["phase"] == "approach" and snap["target"] == "branch-1"
+    assert snap["time_in_phase_s"] == 2.0
+    assert snap["setpoint_rate_hz"] == 100.0
+    assert snap["events"][-1]["event"] == "plan"
+    json.dumps(snap)                                                  # what the control socket sends
+
+
+def test_format_status_shows_every_field_and_tolerates_missing_ones():
+    text = format_status({"mission": "branch-perch", "state": "release.yaw_open", "phase": "yaw_open",
+                          "target": "branch-1", "t_s": 41.2, "time_in_phase_s": 3.4, "progress": 0.5,
+                          "setpoint_rate_hz": 99.8, "link_age_s": 0.02, "battery_pct": 77.0,
+                          "mode": "GUIDED", "armed": True, "in_air": True, "p_m": [2.0, 0.5, 2.3],
+                          "events": [{"t": 40.0, "event": "yaw_start", "yaw_rate_rad_s": 0.785}]})
+    for part in ("branch-perch", "yaw_open", "release.yaw_open", "branch-1", "3.4 s", "50%", "99.8 Hz",
+                 "0.02 s", "77%", "GUIDED", "armed", "yaw_start", "yaw_rate_rad_s=0.785"):
+        assert part in text, part
+    assert format_status({}).startswith("mission -  phase -")
+
+
+def test_rich_view_renders_on_a_terminal():
+    buf = io.StringIO()
+    console = Console(file=buf, force_terminal=True, width=100, color_system=None)
+    view = StatusView(buf, tty=True, console=console, refresh_hz=20.0)
+    assert view.refresh_hz == 4.0                                    # capped
+    with view:
+        view.on_phase("perch", target="branch-1")
+        view.on_event("contact", tip_error_m=0.01)
+        view.on_tick({"mission": "branch-perch", "progress": 0.9, "setpoint_rate_hz": 55.0,
+                      "link_age_s": 0.9, "battery_pct": 20.0, "mode": "GUIDED", "armed": True, "in_air": True})
+    text = buf.getvalue()
+    for part in ("perch", "branch-1", "contact", "90%", "55.0 Hz", "0.90 s", "20%", "GUIDED"):
+        assert part in text, part
+
+
+def test_feeding_is_cheap():
+    view = StatusView(io.StringIO(), tty=True, console=Console(file=io.StringIO(), force_terminal=True))
+    snap = {"phase": "approach", "setpoints_sent": 0}
+    t0 = time.perf_counter()
+    for i in range(10_000):
+        snap = {"phase": "approach", "setpoints_sent": i}
+        view.on_tick(snap)
+    per_call_s = (time.perf_counter() - t0) / 10_000
+    assert per_call_s < 20e-6                                        # vs a 10 ms stream period
+
+
+def test_replay_of_a_flight_log(tmp_path):
+    log = tmp_path / "flight.jsonl"
+    log.write_text("\n".join(json.dumps(r) for r in [
+        {"t": 0.0, "kind": "phase", "phase": "preflight"},
+        {"t": 1.0, "kind": "phase", "phase": "takeoff"},
+        {"t": 1.5, "kind": "telemetry", "p": [0, 0, 0.2], "v": [0, 0, 0], "yaw_deg": 0},
+        {"t": 4.0, "kind": "event", "event": "abort_requested", "state": "takeoff"},
+        {"t": 4.1, "kind": "phase", "phase": "abort"},
+    ]) + "\n" + '{"t": 4.2, "kind": "pha')
+    out = io.StringIO()
+    view = replay_log(log, StatusView(out))
+    assert view.phases == ["preflight", "takeoff", "abort"]
+    assert "abort_requested" in out.getvalue()
+
+
+def test_executor_snapshot_and_feed():
+    import asyncio
+    from types import SimpleNamespace
+
+    from sparo_mission.status import executor_snapshot, feed
+
+    now = time.monotonic()
+    ex = SimpleNamespace(
+        status=lambda: {"mission": "m", "state": "approach", "phase": "approach", "battery_pct": float("nan")},
+        streamer=SimpleNamespace(sent=420),
+        port=SimpleNamespace(state=SimpleNamespace(stamp_s=now - 0.05)),
+        data=SimpleNamespace(trajectory=SimpleNamespace(duration_s=4.0), traj_started_s=now - 1.0))
+    snap = executor_snapshot(ex)
+    assert snap["setpoints_sent"] == 420 and snap["battery_pct"] is None
+    assert 0.04 <= snap["link_age_s"] < 1.0 and 0.24 <= snap["progress"] <= 0.5
+    broken = SimpleNamespace(status=lambda: 1 / 0)
+    assert executor_snapshot(broken) == {"progress": None}
+
+    view = StatusView(io.StringIO())
+
+    async def run():
+        task = asyncio.create_task(feed(view, ex, period_s=0.01))
+        await asyncio.sleep(0.05)
+        task.cancel()
+
+    asyncio.run(run())
+    assert view.snapshot()["mission"] == "m"
