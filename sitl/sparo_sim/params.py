@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from sparo_sim._mavlink import mavlink
 
 NAMES_4_8 = "4.8"
 NAMES_LEGACY = "legacy"
@@ -54,9 +54,11 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("LAND_SPD_MS", "LAND_SPEED", 0.5, legacy_scale=100.0, doc="m/s final descent (legacy cm/s)"),
     ParamDef("LAND_ALT_LOW", "LAND_ALT_LOW", 1000, INT16, doc="cm: below this LAND descends at LAND_SPD_MS"),
     ParamDef("RTL_ALT", "RTL_ALT", 1500, INT32, doc="cm above home for the return leg"),
+    ParamDef("RTL_LOIT_TIME", "RTL_LOIT_TIME", 5000, INT32, doc="ms loiter above home before the RTL descent"),
     ParamDef("DISARM_DELAY", "DISARM_DELAY", 10, INT8, doc="s landed with throttle low before auto-disarm"),
     ParamDef("ANGLE_MAX", "ANGLE_MAX", 3000, INT16, doc="cdeg maximum lean angle"),
     ParamDef("MOT_THST_HOVER", "MOT_THST_HOVER", 0.39, doc="hover thrust (0..1), learned"),
+    ParamDef("BATT_MONITOR", "BATT_MONITOR", 4, INT8, doc="4: analog voltage and current (SITL's default)"),
     ParamDef("BATT_LOW_VOLT", "BATT_LOW_VOLT", 10.5, doc="V low-battery failsafe level (0 off)"),
     ParamDef("BATT_CRT_VOLT", "BATT_CRT_VOLT", 0.0, doc="V critical-battery failsafe level (0 off)"),
     ParamDef("BATT_LOW_TIMER", "BATT_LOW_TIMER", 10, INT8, doc="s below a level before the failsafe"),
@@ -70,13 +72,12 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("FRAME_TYPE", "FRAME_TYPE", 1, INT8, doc="1 X"),
     # Stream-rate placeholders (Hz): real ArduCopter defaults them to 0, so nothing but
     # HEARTBEAT streams until the client asks.  Stored, not acted upon.
-    ParamDef("MAV1_RAW_SENS", "SR0_RAW_SENS", 0, INT16),
-    ParamDef("MAV1_EXT_STAT", "SR0_EXT_STAT", 0, INT16),
-    ParamDef("MAV1_RC_CHAN", "SR0_RC_CHAN", 0, INT16),
-    ParamDef("MAV1_POSITION", "SR0_POSITION", 0, INT16),
-    ParamDef("MAV1_EXTRA1", "SR0_EXTRA1", 0, INT16),
-    ParamDef("MAV1_EXTRA2", "SR0_EXTRA2", 0, INT16),
-    ParamDef("MAV1_EXTRA3", "SR0_EXTRA3", 0, INT16),
+    *(ParamDef(f"MAV{port}_{group}", f"SR{sr}_{group}", 0, INT16)
+      for port, sr in ((1, 0), (3, 2))
+      for group in ("RAW_SENS", "EXT_STAT", "RC_CHAN", "POSITION", "EXTRA1", "EXTRA2", "EXTRA3")),
+    # Serial port placeholders (a Cube's TELEM2 to the companion); stored, not acted upon.
+    ParamDef("SERIAL2_PROTOCOL", "SERIAL2_PROTOCOL", 2, INT8, doc="2: MAVLink 2"),
+    ParamDef("SERIAL2_BAUD", "SERIAL2_BAUD", 57, INT32, doc="kbaud code (921 = 921600)"),
 )
 
 

@@ -1,0 +1,3 @@
+from sparo_sim.cli import main
+
+raise SystemExit(main())

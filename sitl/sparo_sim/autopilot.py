@@ -1,0 +1,709 @@
+"""The simulated ArduCopter's flight stack seen from MAVLink: messages in and out, commands,
+parameters, streams, arming, modes, land detector, failsafes.
+
+One :class:`Autopilot` is ArduCopter's ``copter`` object. The runner calls, every 400 Hz tick:
+``handle_io(state, battery)`` (receive and answer messages, send what is due),
+``run(dt_s)`` (failsafes and the current mode -> ControlTarget, or None when disarmed) and
+``motors_output(dt_s, fractions, target)`` (land detector and auto-disarm).
+
+Behaviour follows ``shared/docs/mavsdk-ardupilot.md`` (measured on ArduCopter): only HEARTBEAT
+streams until the client asks; COMMAND_ACK to the sender for every COMMAND_LONG/INT; setpoints
+are silently ignored outside GUIDED; arming needs the estimator, which becomes ready
+``ekf_ready_s`` after start (GPS 3D fix at 40 % of it).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+from sparo_sim import modes
+from sparo_sim._mavlink import mavlink
+from sparo_sim.failsafe import BatteryFailsafe, GcsFailsafe
+from sparo_sim.faults import Faults
+from sparo_sim.land_detector import LandDetector
+from sparo_sim.link import VEHICLE_COMPID, VEHICLE_SYSID
+from sparo_sim.params import GUID_OPTIONS_THRUST_AS_THRUST, ParamTable
+from sparo_sim.rigid_body import quat_to_euler
+
+# ArduPilot's "magic" value in COMPONENT_ARM_DISARM param2 that forces arming/disarming.
+FORCE_ARM_DISARM_MAGIC = 21196
+
+# CMAC, ArduPilot SITL's default home (Canberra Model Aircraft Club).
+DEFAULT_HOME_LAT_DEG = -35.363261
+DEFAULT_HOME_LON_DEG = 149.165230
+DEFAULT_HOME_ALT_M = 584.0
+EARTH_RADIUS_M = 6378137.0
+
+# ArduCopter 4.8.0-dev, FIRMWARE_VERSION_TYPE_DEV (0): (major << 24) | (minor << 16) | (patch << 8) | type
+FLIGHT_SW_VERSION = (4 << 24) | (8 << 16) | (0 << 8) | 0
+
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
+
+# SYS_STATUS sensor bits.
+S = mavlink
+SENSORS_PRESENT = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | S.MAV_SYS_STATUS_SENSOR_3D_MAG
+                   | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | S.MAV_SYS_STATUS_SENSOR_GPS
+                   | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                   | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                   | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                   | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
+NEEDS_ESTIMATOR = S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_PREARM_CHECK
+
+EKF_FLAGS_READY = (S.EKF_ATTITUDE | S.EKF_VELOCITY_HORIZ | S.EKF_VELOCITY_VERT | S.EKF_POS_HORIZ_REL
+                   | S.EKF_POS_HORIZ_ABS | S.EKF_POS_VERT_ABS | S.EKF_PRED_POS_HORIZ_REL | S.EKF_PRED_POS_HORIZ_ABS)
+EKF_FLAGS_ALIGNING = S.EKF_ATTITUDE | S.EKF_VELOCITY_VERT | S.EKF_POS_VERT_ABS | S.EKF_CONST_POS_MODE
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits (ArduCopter GCS_MAVLink_Copter.cpp).
+POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0b111, 0b111000, 0b111000000
+FORCE_SET, YAW_IGNORE, YAW_RATE_IGNORE = 512, 1024, 2048
+# SET_ATTITUDE_TARGET type_mask bits.
+ATT_ROLL_RATE_IGNORE, ATT_PITCH_RATE_IGNORE, ATT_YAW_RATE_IGNORE = 1, 2, 4
+ATT_THROTTLE_IGNORE, ATT_ATTITUDE_IGNORE = 64, 128
+
+# Messages the vehicle can stream (SET_MESSAGE_INTERVAL) or send once (REQUEST_MESSAGE).
+STREAMABLE = {
+    S.MAVLINK_MSG_ID_HEARTBEAT, S.MAVLINK_MSG_ID_SYS_STATUS, S.MAVLINK_MSG_ID_SYSTEM_TIME,
+    S.MAVLINK_MSG_ID_GPS_RAW_INT, S.MAVLINK_MSG_ID_ATTITUDE, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    S.MAVLINK_MSG_ID_LOCAL_POSITION_NED, S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, S.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+    S.MAVLINK_MSG_ID_RC_CHANNELS, S.MAVLINK_MSG_ID_VFR_HUD, S.MAVLINK_MSG_ID_BATTERY_STATUS,
+    S.MAVLINK_MSG_ID_AUTOPILOT_VERSION, S.MAVLINK_MSG_ID_HOME_POSITION, S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    S.MAVLINK_MSG_ID_EKF_STATUS_REPORT, S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    S.MAVLINK_MSG_ID_RAW_IMU, S.MAVLINK_MSG_ID_SCALED_IMU, S.MAVLINK_MSG_ID_HIGHRES_IMU,
+}
+# --stream-default: what a ground station would typically ask for (interval s).
+DEFAULT_STREAMS_S = {
+    S.MAVLINK_MSG_ID_SYS_STATUS: 0.5, S.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
+    S.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, S.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0, S.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
+    S.MAVLINK_MSG_ID_ATTITUDE: 0.05, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.05,
+    S.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.05, S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.05,
+    S.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+}
+MIN_STREAM_INTERVAL_S = 1.0 / 400.0  # the main loop rate
+
+MODE_DISPLAY = {modes.BRAKE: "Brake", modes.RTL: "RTL", modes.LAND: "Land", modes.AUTO: "Auto"}
+
+
+@dataclass
+class AutopilotOptions:
+    ekf_ready_s: float = 5.0
+    stream_default: bool = False
+    home_lat_deg: float = DEFAULT_HOME_LAT_DEG
+    home_lon_deg: float = DEFAULT_HOME_LON_DEG
+    home_alt_m: float = DEFAULT_HOME_ALT_M
+    initial_mode: int = modes.STABILIZE
+
+
+class Autopilot:
+    def __init__(self, link, params: ParamTable | None = None, options: AutopilotOptions | None = None,
+                 faults: Faults | None = None):
+        self.link = link
+        self.params = params or ParamTable()
+        self.options = options or AutopilotOptions()
+        self.faults = faults or (link.faults if link is not None else Faults())
+        self.now_s = 0.0
+        self.state = None
+        self.battery = None
+        self.armed = False
+        self.land_complete = True
+        self.home_ned_m = (0.0, 0.0, 0.0)  # home = local (EKF) origin until re-set at arming
+        self.home_set = False
+        self.land_detector = LandDetector()
+        self.landed_idle_s = 0.0
+        self.gcs_failsafe = GcsFailsafe()
+        self.battery_failsafe = BatteryFailsafe()
+        self.intervals_s: dict[int, float] = dict(DEFAULT_STREAMS_S) if self.options.stream_default else {}
+        self.next_due_s: dict[int, float] = {}
+        self.next_heartbeat_s = 0.0
+        self.next_prearm_report_s = 0.0
+        self.last_target = None
+        self.last_motor_fractions = (0.0, 0.0, 0.0, 0.0)
+        self.statustexts: list[tuple[float, int, str]] = []  # (time, severity, text): for the truth channel
+        self.mode: modes.Mode | None = None
+        self.mode_number = self.options.initial_mode
+        self._param_list_queue: list[int] = []
+        # Arrival wall times of setpoint messages (any mode), for the truth channel's statistics.
+        self.setpoint_count = 0
+        self.setpoint_arrivals_s: collections.deque = collections.deque(maxlen=2000)
+
+    # ------------------------------------------------------------------ estimator
+    @property
+    def gps_fix(self) -> bool:
+        return self.now_s >= 0.4 * self.options.ekf_ready_s
+
+    @property
+    def ekf_ready(self) -> bool:
+        return self.now_s >= self.options.ekf_ready_s
+
+    @property
+    def hover_thrust(self) -> float:
+        return self.params["MOT_THST_HOVER"]
+
+    # ------------------------------------------------------------------ tick entry points
+    def handle_io(self, state, battery) -> None:
+        self.state, self.battery = state, battery
+        self.now_s = state.time_s
+        if self.mode is None:
+            self.mode = modes.MODE_CLASSES[self.mode_number](self)
+            self.mode.init()
+        if not self.home_set and self.ekf_ready:
+            self.home_set = True
+            self.send_message_id(S.MAVLINK_MSG_ID_HOME_POSITION)
+        if self.link is not None:
+            for msg in self.link.receive(self.now_s):
+                self.handle_message(msg)
+            self.send_due()
+            self.link.flush_delayed()
+
+    def run(self, dt_s: float):
+        """Failsafes, pilot faults, then the mode: the ControlTarget, or None (motors stopped)."""
+        self.gcs_failsafe.check(self)
+        self.battery_failsafe.check(self, self.reported_voltage_v(), self.battery.consumed_mah)
+        for name in self.faults.due_mode_changes(self.now_s):
+            number = modes.MODE_NUMBERS.get(name)
+            if number is not None:
+                self.set_mode(number, reason="pilot")
+        self.report_prearm_periodically()
+        target = self.mode.run(dt_s)
+        self.last_target = target
+        return target if self.armed else None
+
+    def motors_output(self, dt_s: float, motor_fractions, target) -> None:
+        self.last_motor_fractions = tuple(motor_fractions)
+        if not self.armed:
+            self.land_detector.reset()
+            return
+        if not self.land_complete and target is not None and not self.mode.is_taking_off():
+            if self.land_detector.update(dt_s, self.state, motor_fractions, target, self.hover_thrust,
+                                         self.mode.has_manual_throttle):
+                self.set_land_complete(True)
+        self.auto_disarm_check(dt_s)
+
+    # ------------------------------------------------------------------ landed / armed state
+    def set_land_complete(self, landed: bool) -> None:
+        if landed == self.land_complete:
+            return
+        self.land_complete = landed
+        self.land_detector.reset()
+        self.landed_idle_s = 0.0
+        if landed and self.armed:
+            self.send_text(S.MAV_SEVERITY_INFO, "Land complete")
+
+    def auto_disarm_check(self, dt_s: float) -> None:
+        """ArduCopter's auto_disarm_check: landed (with the throttle low) for DISARM_DELAY s."""
+        delay_s = self.params["DISARM_DELAY"]
+        if not self.land_complete or delay_s <= 0:
+            self.landed_idle_s = 0.0
+            return
+        self.landed_idle_s += dt_s
+        if self.landed_idle_s >= delay_s:
+            self.disarm("auto disarm", forced=True)
+
+    def prearm_failure(self) -> str | None:
+        """The first failing pre-arm check, as ArduCopter words it (None: all passed)."""
+        if self.faults.arm_refuse_text:
+            return f"PreArm: {self.faults.arm_refuse_text}"
+        if not self.params.arming_checks_enabled():
+            return None if self.ekf_ready or not self.mode.requires_position else "PreArm: Need Position Estimate"
+        if not self.gps_fix:
+            return "PreArm: GPS 1: Bad fix"
+        if not self.ekf_ready:
+            return "PreArm: EKF3 waiting for GPS config data" if self.now_s < 0.7 * self.options.ekf_ready_s \
+                else "PreArm: Need Position Estimate"
+        if self.params["BATT_LOW_VOLT"] > 0 and self.reported_voltage_v() < self.params["BATT_LOW_VOLT"]:
+            return "PreArm: Battery 1 below minimum arming voltage"
+        return None
+
+    def report_prearm_periodically(self) -> None:
+        # ArduPilot repeats the failing pre-arm check every 30 s while disarmed.
+        if self.armed or self.now_s < self.next_prearm_report_s:
+            return
+        self.next_prearm_report_s = self.now_s + 30.0
+        failure = self.prearm_failure()
+        if failure and self.now_s > 0.0:
+            self.send_text(S.MAV_SEVERITY_CRITICAL, failure)
+
+    def arm(self, forced: bool) -> int:
+        if self.armed:
+            return S.MAV_RESULT_ACCEPTED
+        if not forced:
+            failure = self.prearm_failure()
+            if failure:
+                self.send_text(S.MAV_SEVERITY_CRITICAL, failure)
+                return S.MAV_RESULT_FAILED
+            if not self.mode.allows_arming:
+                name = MODE_DISPLAY.get(self.mode.number, self.mode.name)
+                self.send_text(S.MAV_SEVERITY_CRITICAL, f"Arm: {name} mode not armable")
+                return S.MAV_RESULT_FAILED
+        self.armed = True
+        self.land_complete = True
+        self.landed_idle_s = 0.0
+        self.land_detector.reset()
+        if self.ekf_ready:
+            # ArduCopter re-sets an unlocked home at arming; we keep its altitude at the ground
+            # level of the origin, so "takeoff to 2 m" means 2 m above the ground.
+            self.home_ned_m = (float(self.state.pos_ned_m[0]), float(self.state.pos_ned_m[1]), self.home_ned_m[2])
+            self.send_message_id(S.MAVLINK_MSG_ID_HOME_POSITION)
+        self.send_text(S.MAV_SEVERITY_INFO, "Arming motors")
+        return S.MAV_RESULT_ACCEPTED
+
+    def disarm(self, reason: str, forced: bool = False) -> int:
+        if not self.armed:
+            return S.MAV_RESULT_ACCEPTED
+        if not forced and not self.land_complete:
+            # AP_Arming_Copter::disarm: a GCS disarm in flight needs the force magic.
+            self.send_text(S.MAV_SEVERITY_CRITICAL, "Disarm: not landed (use force)")
+            return S.MAV_RESULT_FAILED
+        self.armed = False
+        self.land_complete = True
+        self.landed_idle_s = 0.0
+        self.send_text(S.MAV_SEVERITY_INFO, "Disarming motors")
+        return S.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ modes
+    def set_mode(self, number: int, reason: str = "gcs") -> bool:
+        if self.mode is not None and number == self.mode.number:
+            return True  # ArduCopter does not re-init the current mode
+        cls = modes.MODE_CLASSES.get(number)
+        name = modes.MODE_NAMES.get(number, str(number))
+        if cls is None:
+            self.send_text(S.MAV_SEVERITY_WARNING, f"Mode change to {name} failed: unknown mode")
+            return False
+        new_mode = cls(self)
+        if new_mode.requires_position and not self.ekf_ready:
+            self.send_text(S.MAV_SEVERITY_WARNING, f"Mode change to {name} failed: requires position")
+            return False
+        if not new_mode.init():
+            self.send_text(S.MAV_SEVERITY_WARNING, f"Mode change to {name} failed: init failed")
+            return False
+        if self.mode is not None:
+            self.mode.exit()
+        self.mode = new_mode
+        self.mode_number = number
+        self.send_text(S.MAV_SEVERITY_INFO, f"Mode {name}")
+        self.send_heartbeat()  # clients see the change at once, not at the next 1 Hz beat
+        return True
+
+    def failsafe_set_mode(self, number: int, reason: str) -> None:
+        if self.mode.number == modes.LAND and number == modes.RTL:
+            return  # already landing: stay
+        if not self.set_mode(number, reason):
+            self.set_mode(modes.LAND, reason)
+
+    # ------------------------------------------------------------------ messages in
+    def handle_message(self, msg) -> None:
+        kind = msg.get_type()
+        handler = getattr(self, "on_" + kind.lower(), None)
+        if handler is None:
+            return
+        try:
+            handler(msg)
+        except Exception as exc:  # an odd message must not kill the vehicle; say so and go on
+            print(f"sparo-sim: {kind} not handled: {exc!r}", file=sys.stderr, flush=True)
+
+    def _for_us(self, msg) -> bool:
+        target = getattr(msg, "target_system", 0)
+        return target in (0, VEHICLE_SYSID)
+
+    def on_heartbeat(self, msg) -> None:
+        if msg.get_srcSystem() != VEHICLE_SYSID or msg.get_srcComponent() != VEHICLE_COMPID:
+            self.gcs_failsafe.heartbeat(msg.get_srcSystem(), self.now_s, self.params)
+
+    def on_command_long(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg, msg.command, params)
+
+    def on_command_int(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z)
+        self._command(msg, msg.command, params, frame=msg.frame)
+
+    def _command(self, msg, command: int, p, frame: int | None = None) -> None:
+        result = self.do_command(command, p, frame)
+        ack = mavlink.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self.send(ack)
+        if command == S.MAV_CMD_REQUEST_MESSAGE and result == S.MAV_RESULT_ACCEPTED:
+            self.send_message_id(int(p[0]))  # ACK first, then the message, as ArduPilot
+        elif command == S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and result == S.MAV_RESULT_ACCEPTED:
+            self.send_message_id(S.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+
+    def do_command(self, command: int, p, frame: int | None) -> int:
+        if command == S.MAV_CMD_COMPONENT_ARM_DISARM:
+            forced = int(round(p[1])) == FORCE_ARM_DISARM_MAGIC
+            if p[0] == 1.0:
+                return self.arm(forced)
+            if p[0] == 0.0:
+                return self.disarm("gcs", forced=forced)
+            return S.MAV_RESULT_DENIED
+        if command == S.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return S.MAV_RESULT_UNSUPPORTED
+            return S.MAV_RESULT_ACCEPTED if self.set_mode(int(p[1])) else S.MAV_RESULT_FAILED
+        if command == S.MAV_CMD_NAV_TAKEOFF:
+            if not isinstance(self.mode, modes.GuidedMode) or isinstance(self.mode, modes.GuidedNoGpsMode):
+                return S.MAV_RESULT_FAILED
+            return S.MAV_RESULT_ACCEPTED if self.mode.do_user_takeoff(float(p[6])) else S.MAV_RESULT_FAILED
+        if command == S.MAV_CMD_NAV_LAND:
+            return S.MAV_RESULT_ACCEPTED if self.set_mode(modes.LAND) else S.MAV_RESULT_FAILED
+        if command == S.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return S.MAV_RESULT_ACCEPTED if self.set_mode(modes.RTL) else S.MAV_RESULT_FAILED
+        if command == S.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self.set_message_interval(int(p[0]), p[1])
+        if command == S.MAV_CMD_REQUEST_MESSAGE:
+            if int(p[0]) == S.MAVLINK_MSG_ID_HOME_POSITION and not self.home_set:
+                return S.MAV_RESULT_FAILED  # no home before the estimator has an origin
+            return S.MAV_RESULT_ACCEPTED if int(p[0]) in STREAMABLE else S.MAV_RESULT_FAILED
+        if command == S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return S.MAV_RESULT_ACCEPTED
+        if command == S.MAV_CMD_DO_SET_HOME:
+            return self.do_set_home(p, frame)
+        return S.MAV_RESULT_UNSUPPORTED
+
+    def do_set_home(self, p, frame) -> int:
+        if p[0] == 1.0:
+            self.home_ned_m = tuple(self.state.pos_ned_m)
+        else:
+            lat, lon = (p[4] / 1e7, p[5] / 1e7) if frame is not None else (p[4], p[5])
+            if lat == 0.0 and lon == 0.0:
+                return S.MAV_RESULT_FAILED
+            north = math.radians(lat - self.options.home_lat_deg) * EARTH_RADIUS_M
+            east = math.radians(lon - self.options.home_lon_deg) * EARTH_RADIUS_M * math.cos(
+                math.radians(self.options.home_lat_deg))
+            self.home_ned_m = (north, east, -(p[6] - self.options.home_alt_m))
+        self.send_message_id(S.MAVLINK_MSG_ID_HOME_POSITION)
+        return S.MAV_RESULT_ACCEPTED
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        if msg_id not in STREAMABLE:
+            self.send_text(S.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id})")
+            return S.MAV_RESULT_DENIED
+        if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
+            return S.MAV_RESULT_ACCEPTED  # always 1 Hz
+        if interval_us <= 0:  # -1 stop; 0 "default", and ArduCopter's default stream rates are 0
+            self.intervals_s.pop(msg_id, None)
+            self.next_due_s.pop(msg_id, None)
+            return S.MAV_RESULT_ACCEPTED
+        self.intervals_s[msg_id] = max(interval_us / 1e6, MIN_STREAM_INTERVAL_S)
+        self.next_due_s[msg_id] = self.now_s
+        return S.MAV_RESULT_ACCEPTED
+
+    def count_setpoint(self) -> None:
+        self.setpoint_count += 1
+        self.setpoint_arrivals_s.append(time.monotonic())
+
+    def setpoint_stats(self) -> dict:
+        """Count and inter-arrival period percentiles [s] of the last setpoints received."""
+        t = list(self.setpoint_arrivals_s)
+        periods = sorted(b - a for a, b in zip(t, t[1:]))
+        if not periods:
+            return {"count": self.setpoint_count, "period_p50_s": None, "period_p99_s": None}
+        return {"count": self.setpoint_count, "period_p50_s": periods[len(periods) // 2],
+                "period_p99_s": periods[min(len(periods) - 1, int(0.99 * len(periods)))]}
+
+    def on_set_position_target_local_ned(self, msg) -> None:
+        self.count_setpoint()
+        if not self._for_us(msg) or not isinstance(self.mode, modes.GuidedMode):
+            return  # silently ignored outside GUIDED (no ACK: these are not commands)
+        if isinstance(self.mode, modes.GuidedNoGpsMode):
+            return
+        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy,
+                                              msg.afz, msg.yaw, msg.yaw_rate)):
+            return  # non-finite targets are dropped: the simulation must not be flown into NaN
+        frame = msg.coordinate_frame
+        mask = msg.type_mask
+        if frame not in (S.MAV_FRAME_LOCAL_NED, S.MAV_FRAME_LOCAL_OFFSET_NED, S.MAV_FRAME_BODY_NED,
+                         S.MAV_FRAME_BODY_OFFSET_NED):
+            self.mode.init()  # "input is not valid so stop"
+            return
+        pos_ignore = mask & POS_IGNORE == POS_IGNORE
+        vel_ignore = mask & VEL_IGNORE == VEL_IGNORE
+        acc_ignore = mask & ACC_IGNORE == ACC_IGNORE
+        if mask & FORCE_SET and not acc_ignore:
+            return  # force inputs are not supported
+        body = frame in (S.MAV_FRAME_BODY_NED, S.MAV_FRAME_BODY_OFFSET_NED)
+        yaw_now = modes.yaw_of(self.state.quat_wxyz)
+
+        def rotate(v):
+            if not body:
+                return v
+            c, s = math.cos(yaw_now), math.sin(yaw_now)
+            return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
+
+        pos = vel = acc = (0.0, 0.0, 0.0)
+        if not pos_ignore:
+            pos = rotate((msg.x, msg.y, msg.z))
+            if frame != S.MAV_FRAME_LOCAL_NED:
+                cur = self.state.pos_ned_m
+                pos = (pos[0] + cur[0], pos[1] + cur[1], pos[2] + cur[2])
+        if not vel_ignore:
+            vel = rotate((msg.vx, msg.vy, msg.vz))
+        if not acc_ignore:
+            acc = rotate((msg.afx, msg.afy, msg.afz))
+        yaw = None
+        if not mask & YAW_IGNORE:
+            yaw = msg.yaw + (yaw_now if body else 0.0)
+        yaw_rate = None if mask & YAW_RATE_IGNORE else msg.yaw_rate
+        g = self.mode
+        if not pos_ignore and not vel_ignore:
+            g.set_posvelaccel(pos, vel, acc, yaw, yaw_rate)
+        elif pos_ignore and not vel_ignore:
+            g.start_velaccel(vel, acc, yaw, yaw_rate)
+        elif pos_ignore and vel_ignore and not acc_ignore:
+            g.set_accel(acc, yaw, yaw_rate)
+        elif not pos_ignore and vel_ignore and acc_ignore:
+            g.set_destination(pos, yaw, yaw_rate)
+        else:
+            g.init()
+
+    def on_set_attitude_target(self, msg) -> None:
+        self.count_setpoint()
+        if not self._for_us(msg) or not isinstance(self.mode, modes.GuidedMode):
+            return
+        mask = msg.type_mask
+        if not all(math.isfinite(v) for v in (*msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
+                                              msg.thrust)):
+            return
+        if mask & ATT_THROTTLE_IGNORE:
+            return  # ArduCopter needs the thrust field
+        use_thrust = int(self.params["GUID_OPTIONS"]) & GUID_OPTIONS_THRUST_AS_THRUST
+        thrust = msg.thrust
+        climb_rate = None
+        thrust_fraction = None
+        if use_thrust:
+            thrust_fraction = max(-1.0, min(1.0, thrust))
+        else:
+            thrust = max(0.0, min(1.0, thrust))
+            if thrust == 0.5:
+                climb_rate = 0.0
+            elif thrust > 0.5:
+                climb_rate = (thrust - 0.5) * 2.0 * self.params["WP_SPD_UP"]
+            else:
+                climb_rate = (thrust - 0.5) * 2.0 * self.params["WP_SPD_DN"]
+        rates = (0.0 if mask & ATT_ROLL_RATE_IGNORE else msg.body_roll_rate,
+                 0.0 if mask & ATT_PITCH_RATE_IGNORE else msg.body_pitch_rate,
+                 0.0 if mask & ATT_YAW_RATE_IGNORE else msg.body_yaw_rate)
+        quat = None if mask & ATT_ATTITUDE_IGNORE else tuple(msg.q)
+        if quat is not None and abs(sum(c * c for c in quat) - 1.0) > 0.1:
+            return  # not a unit quaternion
+        self.mode.set_angle(quat, rates, climb_rate, thrust_fraction)
+
+    def on_timesync(self, msg) -> None:
+        if msg.tc1 == 0:
+            self.send(mavlink.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
+
+    def on_param_request_list(self, msg) -> None:
+        if self._for_us(msg):
+            self._param_list_queue = list(range(len(self.params)))
+
+    def on_param_request_read(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
+        d = self.params.by_index(msg.param_index) if msg.param_index >= 0 else self.params.by_wire_name(name)
+        if d is not None:
+            self.send_param(d)
+
+    def on_param_set(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        d = self.params.by_wire_name(msg.param_id.rstrip("\x00"))
+        if d is None:
+            return  # ArduPilot ignores an unknown name (the client times out)
+        self.params.set_from_wire(d, msg.param_value)
+        self.send_param(d)
+
+    def send_param(self, d) -> None:
+        name = self.params.wire_name(d).encode()
+        self.send(mavlink.MAVLink_param_value_message(name, self.params.wire_value(d), d.wire_type,
+                                                      len(self.params), self.params.index_of(d)))
+
+    # ------------------------------------------------------------------ messages out
+    def send(self, msg) -> None:
+        if self.link is not None:
+            self.link.send(msg, self.now_s)
+
+    def send_text(self, severity: int, text: str) -> None:
+        self.statustexts.append((self.now_s, severity, text))
+        del self.statustexts[:-200]
+        self.send(mavlink.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
+
+    def send_heartbeat(self) -> None:
+        base_mode = (S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | S.MAV_MODE_FLAG_STABILIZE_ENABLED
+                     | S.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+        if self.mode is not None and self.mode.number in (modes.GUIDED, modes.LOITER, modes.RTL, modes.BRAKE,
+                                                          modes.AUTO):
+            base_mode |= S.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base_mode |= S.MAV_MODE_FLAG_SAFETY_ARMED
+        failsafe = self.gcs_failsafe.active or self.battery_failsafe.level > 0
+        status = S.MAV_STATE_STANDBY if not self.armed else (S.MAV_STATE_CRITICAL if failsafe else S.MAV_STATE_ACTIVE)
+        self.send(mavlink.MAVLink_heartbeat_message(S.MAV_TYPE_QUADROTOR, S.MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode,
+                                                    self.mode_number, status, 3))
+
+    def send_due(self) -> None:
+        if self.now_s >= self.next_heartbeat_s:
+            self.next_heartbeat_s = max(self.next_heartbeat_s + 1.0, self.now_s)
+            self.send_heartbeat()
+        for msg_id, interval in self.intervals_s.items():
+            due = self.next_due_s.get(msg_id, self.now_s)
+            if self.now_s >= due:
+                # Absolute schedule: rates do not drift; skip (not burst) after a stall.
+                self.next_due_s[msg_id] = max(due + interval, self.now_s)
+                self.send_message_id(msg_id)
+        # Parameter list, a few per tick (ArduPilot paces it too).
+        for _ in range(min(4, len(self._param_list_queue))):
+            self.send_param(self.params.by_index(self._param_list_queue.pop(0)))
+
+    def send_message_id(self, msg_id: int) -> None:
+        if self.state is None:
+            return
+        msg = self.build(msg_id)
+        if msg is not None:
+            self.send(msg)
+
+    # --- message builders ---
+    def time_boot_ms(self) -> int:
+        return int(self.now_s * 1000.0) & 0xFFFFFFFF
+
+    def reported_voltage_v(self) -> float:
+        v = self.battery.voltage_v
+        if self.faults.battery_low(self.now_s) and self.params["BATT_LOW_VOLT"] > 0:
+            v = min(v, self.params["BATT_LOW_VOLT"] - 0.2)
+        return v
+
+    def reported_remaining_pct(self) -> float:
+        r = self.battery.remaining_pct
+        return min(r, 10.0) if self.faults.battery_low(self.now_s) else r
+
+    def global_position(self, pos_ned):
+        lat0 = math.radians(self.options.home_lat_deg)
+        lat = self.options.home_lat_deg + math.degrees(pos_ned[0] / EARTH_RADIUS_M)
+        lon = self.options.home_lon_deg + math.degrees(pos_ned[1] / (EARTH_RADIUS_M * math.cos(lat0)))
+        alt = self.options.home_alt_m - pos_ned[2]
+        return lat, lon, alt
+
+    def landed_state(self) -> int:
+        if self.land_complete:
+            return S.MAV_LANDED_STATE_ON_GROUND
+        if self.mode.is_landing:
+            return S.MAV_LANDED_STATE_LANDING
+        if self.mode.is_taking_off():
+            return S.MAV_LANDED_STATE_TAKEOFF
+        return S.MAV_LANDED_STATE_IN_AIR
+
+    def build(self, msg_id: int):
+        st = self.state
+        m = mavlink
+        if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
+            self.send_heartbeat()
+            return None
+        if msg_id == S.MAVLINK_MSG_ID_SYS_STATUS:
+            health = SENSORS_PRESENT if self.ekf_ready else SENSORS_PRESENT & ~NEEDS_ESTIMATOR
+            if self.prearm_failure() is not None:
+                health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
+            b = self.battery
+            return m.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 200,
+                                                int(self.reported_voltage_v() * 1000), int(b.current_a * 100),
+                                                int(self.reported_remaining_pct()), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        if msg_id == S.MAVLINK_MSG_ID_SYSTEM_TIME:
+            return m.MAVLink_system_time_message(0, self.time_boot_ms())
+        if msg_id == S.MAVLINK_MSG_ID_ATTITUDE:
+            roll, pitch, yaw = quat_to_euler(tuple(st.quat_wxyz))
+            w = st.omega_frd_rad_s
+            return m.MAVLink_attitude_message(self.time_boot_ms(), roll, pitch, yaw, w[0], w[1], w[2])
+        if msg_id == S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            q, w = st.quat_wxyz, st.omega_frd_rad_s
+            return m.MAVLink_attitude_quaternion_message(self.time_boot_ms(), q[0], q[1], q[2], q[3],
+                                                         w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0])
+        if msg_id == S.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            if not self.ekf_ready:
+                return None  # ArduPilot has no local position before the EKF origin is set
+            p, v = st.pos_ned_m, st.vel_ned_m_s
+            return m.MAVLink_local_position_ned_message(self.time_boot_ms(), p[0], p[1], p[2], v[0], v[1], v[2])
+        if msg_id == S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat, lon, alt = self.global_position(st.pos_ned_m)
+            v = st.vel_ned_m_s
+            hdg = int(math.degrees(quat_to_euler(tuple(st.quat_wxyz))[2]) % 360.0 * 100) % 36000
+            rel_alt_mm = int((self.home_ned_m[2] - st.pos_ned_m[2]) * 1000)
+            return m.MAVLink_global_position_int_message(self.time_boot_ms(), int(lat * 1e7), int(lon * 1e7),
+                                                         int(alt * 1000), rel_alt_mm, int(v[0] * 100),
+                                                         int(v[1] * 100), int(v[2] * 100), hdg)
+        if msg_id == S.MAVLINK_MSG_ID_GPS_RAW_INT:
+            lat, lon, alt = self.global_position(st.pos_ned_m)
+            v = st.vel_ned_m_s
+            fix = S.GPS_FIX_TYPE_3D_FIX if self.gps_fix else S.GPS_FIX_TYPE_NO_FIX
+            cog = int(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000
+            return m.MAVLink_gps_raw_int_message(int(self.now_s * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
+                                                 int(alt * 1000), 121, 200, int(math.hypot(v[0], v[1]) * 100),
+                                                 cog, 10 if self.gps_fix else 0, int(alt * 1000), 300, 500, 100, 0, 0)
+        if msg_id == S.MAVLINK_MSG_ID_BATTERY_STATUS:
+            b = self.battery
+            cells = [int(self.reported_voltage_v() * 1000)] + [65535] * 9
+            return m.MAVLink_battery_status_message(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_LIPO, 32767,
+                                                    cells, int(b.current_a * 100), int(b.consumed_mah), -1,
+                                                    int(self.reported_remaining_pct()), 0, 0, [0, 0, 0, 0], 0, 0)
+        if msg_id == S.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return m.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
+                                                       [0] * 8, 0x1209, 0x5741, 0x53504152, [0] * 18)
+        if msg_id == S.MAVLINK_MSG_ID_HOME_POSITION:
+            if not self.home_set:
+                return None  # ArduPilot has nothing to send until the EKF origin / home is set
+            lat, lon, alt = self.global_position(self.home_ned_m)
+            h = self.home_ned_m
+            return m.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), h[0], h[1], h[2],
+                                                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.now_s * 1e6))
+        if msg_id == S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return m.MAVLink_extended_sys_state_message(S.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
+        if msg_id == S.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            flags = EKF_FLAGS_READY if self.ekf_ready else EKF_FLAGS_ALIGNING
+            return m.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0, 0.0)
+        if msg_id == S.MAVLINK_MSG_ID_VFR_HUD:
+            v = st.vel_ned_m_s
+            heading = int(math.degrees(quat_to_euler(tuple(st.quat_wxyz))[2]) % 360.0)
+            throttle = int(100 * sum(self.last_motor_fractions) / max(len(self.last_motor_fractions), 1))
+            _, _, alt = self.global_position(st.pos_ned_m)
+            return m.MAVLink_vfr_hud_message(math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), heading, throttle,
+                                             alt, -v[2])
+        if msg_id == S.MAVLINK_MSG_ID_RC_CHANNELS:
+            return m.MAVLink_rc_channels_message(self.time_boot_ms(), 0, *([65535] * 18), 255)
+        if msg_id == S.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+            from sparo_sim.motors import thrust_fraction_to_pwm
+            pwm = [int(thrust_fraction_to_pwm(f)) if self.armed else 1000 for f in self.last_motor_fractions]
+            pwm = (pwm + [0] * 16)[:16]
+            return m.MAVLink_servo_output_raw_message(int(self.now_s * 1e6) & 0xFFFFFFFF, 0, *pwm)
+        if msg_id in (S.MAVLINK_MSG_ID_RAW_IMU, S.MAVLINK_MSG_ID_SCALED_IMU):
+            # ArduPilot's units: accel in mG, gyro in mrad/s (the accelerometer reads specific force).
+            f, w = st.specific_force_frd_m_s2, st.omega_frd_rad_s
+            acc = [int(round(v / 9.80665 * 1000.0)) for v in f]
+            gyr = [int(round(v * 1000.0)) for v in w]
+            if msg_id == S.MAVLINK_MSG_ID_RAW_IMU:
+                return m.MAVLink_raw_imu_message(int(self.now_s * 1e6), *acc, *gyr, 0, 0, 0, 0, 2500)
+            return m.MAVLink_scaled_imu_message(self.time_boot_ms(), *acc, *gyr, 0, 0, 0, 2500)
+        if msg_id == S.MAVLINK_MSG_ID_HIGHRES_IMU:
+            f, w = st.specific_force_frd_m_s2, st.omega_frd_rad_s
+            _, _, alt = self.global_position(st.pos_ned_m)
+            return m.MAVLink_highres_imu_message(int(self.now_s * 1e6), *map(float, f), *map(float, w), 0.0, 0.0, 0.0,
+                                                 1013.25, 0.0, alt, 25.0, 0b1000111111111, 0)
+        if msg_id == S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            t = self.last_target
+            if t is None or t.pos_ned_m is None:
+                return None
+            v = t.vel_ned_m_s or (0.0, 0.0, 0.0)
+            a = t.accel_ned_m_s2 or (0.0, 0.0, 0.0)
+            return m.MAVLink_position_target_local_ned_message(
+                self.time_boot_ms(), S.MAV_FRAME_LOCAL_NED, 0, *t.pos_ned_m, *v, *a, t.yaw_rad or 0.0,
+                t.yaw_rate_rad_s or 0.0)
+        return None

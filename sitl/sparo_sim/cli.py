@@ -1,0 +1,94 @@
+"""``sparo-sim``: the simulated ArduCopter with SPARO gripper physics, over MAVLink.
+
+    sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--speedup K | --max-speed]
+              [--payload-kg M] [--wind N,E,D] [--fault SPEC ...] [--ekf-ready-s S]
+              [--truth-port P] [--seed N] [--param-names 4.8|legacy] [--stream-default]
+
+Default: sends to udp:127.0.0.1:14540 (connect with ``udpin://127.0.0.1:14540``), real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+import yaml
+
+from sparo_sim.faults import Faults, FaultSpecError
+from sparo_sim.link import parse_host_port
+from sparo_sim.params import NAMES_4_8, NAMES_LEGACY
+from sparo_sim.runner import SimConfig, Simulator
+
+DEFAULT_UDP_OUT = "127.0.0.1:14540"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sparo-sim", description="Simulated ArduCopter + SPARO gripper (MAVLink 2).")
+    p.add_argument("mission", nargs="?", help="mission YAML (ENU); omitted: an empty world")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--udp-out", metavar="HOST:PORT",
+                       help=f"send to the client there (it uses udpin://HOST:PORT); default {DEFAULT_UDP_OUT}")
+    where.add_argument("--udp-in", metavar="HOST:PORT", help="listen there (the client uses udpout://HOST:PORT)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=1.0, metavar="K", help="K x real time (default 1)")
+    pace.add_argument("--max-speed", action="store_true", help="headless: as fast as possible")
+    p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
+    p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="loss:PCT delay:MS cut:N[@T] mode:NAME[@T] arm-refuse[:TEXT] lowbatt[@T] "
+                        "grip-no-close grip-no-open (repeatable)")
+    p.add_argument("--ekf-ready-s", type=float, default=5.0, metavar="S",
+                   help="simulated estimator ready (arming allowed) after S s (default 5)")
+    p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
+    p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--param-names", choices=(NAMES_4_8, NAMES_LEGACY), default=NAMES_4_8,
+                   help="ArduCopter 4.8 parameter names (default) or the pre-4.8 ones")
+    p.add_argument("--stream-default", action="store_true",
+                   help="stream a default telemetry set without being asked (real ArduCopter does not)")
+    return p
+
+
+def parse_wind(text: str) -> tuple[float, float, float]:
+    parts = [float(v) for v in text.split(",")]
+    if len(parts) != 3:
+        raise ValueError("wind needs three values N,E,D")
+    return (parts[0], parts[1], parts[2])
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        direction, address = ("in", parse_host_port(args.udp_in)) if args.udp_in else \
+            ("out", parse_host_port(args.udp_out or DEFAULT_UDP_OUT))
+        wind = parse_wind(args.wind)
+        for spec in args.fault:
+            Faults().add(spec)  # validate before anything starts
+        if args.speedup <= 0:
+            raise ValueError("--speedup must be positive")
+    except (ValueError, FaultSpecError) as exc:
+        print(f"sparo-sim: {exc}", file=sys.stderr)
+        return 2
+
+    config = SimConfig(mission=args.mission, mavlink=(direction, address), truth_port=args.truth_port,
+                       payload_kg=args.payload_kg, wind_ned_m_s=wind, faults=args.fault,
+                       ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
+                       stream_default=args.stream_default)
+    try:
+        sim = Simulator(config)
+    except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:
+        print(f"sparo-sim: cannot start: {exc}", file=sys.stderr)
+        return 2
+
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    pace = "max speed" if args.max_speed else f"{args.speedup:g}x real time"
+    truth = f", truth on udp:127.0.0.1:{args.truth_port}" if args.truth_port is not None else ""
+    print(f"sparo-sim: {sim.link.describe()}, sysid 1 compid 1, {pace}{truth}", flush=True)
+    try:
+        sim.run(speedup=args.speedup, max_speed=args.max_speed, should_stop=lambda: bool(stop))
+    finally:
+        sim.close()
+    print(f"sparo-sim: stopped at t={sim.physics.time_s:.2f} s", flush=True)
+    return 0

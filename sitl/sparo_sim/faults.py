@@ -1,0 +1,98 @@
+"""Fault injection: parsed from ``--fault SPEC`` at start-up or injected at run time (truth channel).
+
+Spec grammar (times in simulated seconds since start, ``@T`` optional = now):
+
+    loss:PCT                 drop PCT % of MAVLink packets, both directions
+    delay:MS                 delay every MAVLink packet by MS milliseconds (wall clock), both directions
+    cut:N[@T]                cut the MAVLink link for N s, starting at T
+    mode:NAME[@T]            the pilot switches to mode NAME (LOITER, STABILIZE, RTL, LAND, BRAKE, ...) at T
+    arm-refuse[:TEXT]        arming is refused with "PreArm: TEXT" (default "Fault injected") until cleared
+    lowbatt[@T]              the battery reads low from T on (voltage just under BATT_LOW_VOLT, 10 % left)
+    grip-no-close            the gripper's claws do not close on contact
+    grip-no-open             the gripper's claws do not open when the cable is wound
+    clear                    remove every fault (runtime only)
+
+Example: ``--fault loss:20 --fault cut:3@12 --fault mode:LOITER@30``.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+
+
+class FaultSpecError(ValueError):
+    pass
+
+
+@dataclass
+class Faults:
+    loss_pct: float = 0.0
+    delay_ms: float = 0.0
+    cuts: list[tuple[float, float]] = field(default_factory=list)  # (start_s, end_s)
+    mode_changes: list[tuple[float, str]] = field(default_factory=list)  # (at_s, mode name), pending
+    arm_refuse_text: str | None = None
+    low_battery_at_s: float | None = None
+    gripper_no_close: bool = False
+    gripper_no_open: bool = False
+    rng: random.Random = field(default_factory=random.Random)
+
+    def add(self, spec: str, now_s: float = 0.0) -> None:
+        """Parse one spec and apply it; raises FaultSpecError with a one-line reason."""
+        spec = spec.strip()
+        body, _, at = spec.partition("@")
+        kind, _, arg = body.partition(":")
+        kind = kind.strip().lower()
+        try:
+            at_s = float(at) if at else now_s
+            if kind == "loss":
+                self.loss_pct = min(100.0, max(0.0, float(arg)))
+            elif kind == "delay":
+                self.delay_ms = max(0.0, float(arg))
+            elif kind == "cut":
+                self.cuts.append((at_s, at_s + float(arg)))
+            elif kind == "mode":
+                if not arg:
+                    raise ValueError("mode needs a name")
+                self.mode_changes.append((at_s, arg.strip().upper()))
+                self.mode_changes.sort()
+            elif kind == "arm-refuse":
+                self.arm_refuse_text = arg.strip() or "Fault injected"
+            elif kind == "lowbatt":
+                self.low_battery_at_s = at_s
+            elif kind == "grip-no-close":
+                self.gripper_no_close = True
+            elif kind == "grip-no-open":
+                self.gripper_no_open = True
+            elif kind == "clear":
+                self.clear()
+            else:
+                raise ValueError(f"unknown fault kind {kind!r}")
+        except ValueError as exc:
+            raise FaultSpecError(f"bad fault spec {spec!r}: {exc}") from None
+
+    def clear(self) -> None:
+        rng = self.rng
+        self.__init__()
+        self.rng = rng
+
+    # --- queries ---
+    def link_cut(self, now_s: float) -> bool:
+        return any(start <= now_s < end for start, end in self.cuts)
+
+    def drop_packet(self) -> bool:
+        return self.loss_pct > 0.0 and self.rng.random() * 100.0 < self.loss_pct
+
+    def battery_low(self, now_s: float) -> bool:
+        return self.low_battery_at_s is not None and now_s >= self.low_battery_at_s
+
+    def due_mode_changes(self, now_s: float) -> list[str]:
+        due = [name for at_s, name in self.mode_changes if at_s <= now_s]
+        self.mode_changes = [(at_s, name) for at_s, name in self.mode_changes if at_s > now_s]
+        return due
+
+    def describe(self) -> dict:
+        return {"loss_pct": self.loss_pct, "delay_ms": self.delay_ms, "cuts": self.cuts,
+                "mode_changes": self.mode_changes, "arm_refuse_text": self.arm_refuse_text,
+                "low_battery_at_s": self.low_battery_at_s, "gripper_no_close": self.gripper_no_close,
+                "gripper_no_open": self.gripper_no_open}

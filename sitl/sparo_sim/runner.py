@@ -1,0 +1,169 @@
+"""The fixed-step loop: physics and controller at 400 Hz, MAVLink and the truth channel polled
+every step, paced to real time (absolute deadlines), ``speedup`` times faster, or as fast as
+possible (``max_speed``).
+
+:class:`Simulator` is also the in-process API: build one (``mavlink=None`` for no socket at all),
+call :meth:`Simulator.step` or :meth:`Simulator.run_for`, read :meth:`Simulator.truth_state`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from sparo_sim.autopilot import Autopilot, AutopilotOptions
+from sparo_sim.faults import Faults
+from sparo_sim.link import MavlinkLink
+from sparo_sim.params import NAMES_4_8, ParamTable
+from sparo_sim import modes
+
+LOOP_RATE_HZ = 400.0
+TRUTH_POLL_EVERY_STEPS = 4  # 100 Hz is plenty for a request/response side channel
+
+
+@dataclass
+class SimConfig:
+    mission: object = None  # path, mapping, or None for an empty world
+    mavlink: tuple[str, tuple[str, int]] | None = ("out", ("127.0.0.1", 14540))  # ("out"|"in", (host, port))
+    truth_port: int | None = None
+    truth_host: str = "127.0.0.1"
+    payload_kg: float = 0.0
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    faults: list[str] = field(default_factory=list)
+    ekf_ready_s: float = 5.0
+    seed: int = 0
+    param_names: str = NAMES_4_8
+    stream_default: bool = False
+
+
+def controller_params(params: ParamTable):
+    """The controller's tuning from the vehicle parameters it shares with ArduCopter."""
+    from sparo_sim.controller import ControllerParams
+
+    return ControllerParams(thrust_hover=params["MOT_THST_HOVER"], angle_max_deg=params["ANGLE_MAX"] / 100.0,
+                            speed_max_xy_m_s=params["WP_SPD"], speed_max_up_m_s=params["WP_SPD_UP"],
+                            speed_max_down_m_s=params["WP_SPD_DN"], accel_max_xy_m_s2=params["WP_ACC"])
+
+
+class Simulator:
+    def __init__(self, config: SimConfig | None = None, *, physics=None, controller=None):
+        from sparo_sim.controller import CopterController
+        from sparo_sim.physics import Physics, WindParams
+
+        self.config = config = config or SimConfig()
+        self.dt_s = 1.0 / LOOP_RATE_HZ
+        self.faults = Faults()
+        self.faults.rng.seed(config.seed)
+        for spec in config.faults:
+            self.faults.add(spec)
+        if physics is None:
+            physics = Physics.from_mission(config.mission or {}, payload_kg=config.payload_kg,
+                                           wind=WindParams(constant_ned_m_s=tuple(config.wind_ned_m_s)),
+                                           seed=config.seed)
+        self.physics = physics
+        # The vehicle starts on the ground at the local origin (= home), whatever the mission's start_m.
+        self.physics.reset((0.0, 0.0, 0.0), 0.0)
+        params = ParamTable(config.param_names)
+        params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
+        self.controller = controller if controller is not None else CopterController(controller_params(params))
+        self.link = None
+        if config.mavlink is not None:
+            direction, address = config.mavlink
+            self.link = MavlinkLink(direction, address, self.faults)
+        self.autopilot = Autopilot(self.link, params, AutopilotOptions(ekf_ready_s=config.ekf_ready_s,
+                                                                       stream_default=config.stream_default),
+                                   self.faults)
+        self.truth = None
+        if config.truth_port is not None:
+            from sparo_sim.truth import TruthServer
+            self.truth = TruthServer(self, config.truth_host, config.truth_port)
+        self.steps = 0
+        self.motor_fractions = (0.0,) * len(self.physics.frame.motors)
+
+    # ------------------------------------------------------------------ one tick
+    def step(self) -> None:
+        ap, ph = self.autopilot, self.physics
+        state = ph.state
+        ph.gripper.fault_no_close = self.faults.gripper_no_close
+        ph.gripper.fault_no_open = self.faults.gripper_no_open
+        ap.handle_io(state, ph.battery)
+        target = ap.run(self.dt_s)
+        if target is None:
+            self.motor_fractions = (0.0,) * len(ph.frame.motors)
+            self.controller.reset()
+        else:
+            self.motor_fractions = tuple(self.controller.update(self.dt_s, state, target))
+        ap.motors_output(self.dt_s, self.motor_fractions, target)
+        ph.step(self.dt_s, self.motor_fractions)
+        self.steps += 1
+        if self.truth is not None and self.steps % TRUTH_POLL_EVERY_STEPS == 0:
+            self.truth.poll()
+
+    def run_for(self, sim_s: float) -> None:
+        for _ in range(int(round(sim_s / self.dt_s))):
+            self.step()
+
+    def run(self, speedup: float = 1.0, max_speed: bool = False, should_stop=lambda: False) -> None:
+        """Step until ``should_stop()``; paced at ``speedup`` x real time with absolute deadlines."""
+        period_s = self.dt_s / speedup
+        wall0 = time.monotonic()
+        n = 0
+        while not should_stop():
+            self.step()
+            n += 1
+            if max_speed:
+                continue
+            delay_s = wall0 + n * period_s - time.monotonic()
+            if delay_s > 0.0:
+                time.sleep(delay_s)
+            elif delay_s < -0.25:
+                # Far behind (machine overloaded, process stopped): re-anchor instead of bursting.
+                wall0 = time.monotonic() - n * period_s
+
+    def close(self) -> None:
+        if self.link is not None:
+            self.link.close()
+        if self.truth is not None:
+            self.truth.close()
+
+    # ------------------------------------------------------------------ in-process helpers
+    def inject_fault(self, spec: str) -> None:
+        self.faults.add(spec, now_s=self.physics.time_s)
+
+    def truth_state(self) -> dict:
+        ph, ap = self.physics, self.autopilot
+        s = ph.state
+        g, b = ph.gripper, ph.battery
+        pos, vel = [float(v) for v in s.pos_ned_m], [float(v) for v in s.vel_ned_m_s]
+        roll, pitch, yaw = modes.quat_to_euler(tuple(s.quat_wxyz))
+        return {
+            "time_s": s.time_s,
+            "pos_ned_m": pos, "pos_enu_m": [pos[1], pos[0], -pos[2]],
+            "vel_ned_m_s": vel, "vel_enu_m_s": [vel[1], vel[0], -vel[2]],
+            "quat_wxyz": [float(v) for v in s.quat_wxyz],
+            "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw, "yaw_deg": math.degrees(yaw),
+            "omega_frd_rad_s": [float(v) for v in s.omega_frd_rad_s],
+            "tip_pos_ned_m": [float(v) for v in ph.tip_pos_ned_m],
+            "on_ground": bool(s.on_ground),
+            "armed": ap.armed, "mode": ap.mode.name if ap.mode else None, "mode_number": ap.mode_number,
+            "land_complete": ap.land_complete, "ekf_ready": ap.ekf_ready,
+            "guided_submode": getattr(ap.mode, "submode", None),
+            "motor_fractions": list(self.motor_fractions),
+            "gripper": {
+                "state": getattr(g.state, "value", str(g.state)), "contact_force_n": g.contact_force_n,
+                "winding_angle_rad": g.winding_angle_rad, "attached_target": g.attached_target,
+                "events": [dict(vars(e)) for e in g.events[-50:]],  # NaN values: the truth server nulls them
+            },
+            "battery": {"voltage_v": b.voltage_v, "current_a": b.current_a, "remaining_pct": b.remaining_pct,
+                        "consumed_mah": b.consumed_mah, "reported_voltage_v": ap.reported_voltage_v()},
+            "failsafe": {"gcs": ap.gcs_failsafe.active, "battery_level": ap.battery_failsafe.level},
+            "home_ned_m": list(ap.home_ned_m),
+            "setpoints": ap.setpoint_stats(),
+            "statustexts": [{"time_s": t, "severity": sev, "text": txt} for t, sev, txt in ap.statustexts[-50:]],
+            "faults": self.faults.describe(),
+            "link": None if self.link is None else {"packets_in": self.link.packets_in,
+                                                    "packets_out": self.link.packets_out,
+                                                    "peer": list(self.link.peer) if self.link.peer else None},
+        }
+

@@ -1,0 +1,189 @@
+"""Mode behaviours, land detector, failsafes and faults, in process (no sockets, faster than real time).
+
+Each test reads as a short flight: build the simulator, fly, check the true state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from sparo_sim import modes
+from sparo_sim.runner import SimConfig, Simulator
+
+
+def make_sim(mission, **kw) -> Simulator:
+    return Simulator(SimConfig(mission=str(mission), mavlink=None, ekf_ready_s=0.0, **kw))
+
+
+def take_off(sim: Simulator, alt_m: float = 2.0) -> None:
+    ap = sim.autopilot
+    sim.run_for(0.05)
+    assert ap.set_mode(modes.GUIDED)
+    assert ap.arm(forced=False) == 0
+    assert ap.mode.do_user_takeoff(alt_m)
+    sim.run_for(4.0)
+    assert ap.armed and not ap.land_complete
+
+
+def fly(sim: Simulator, seconds: float, each_0_1_s=None) -> None:
+    """Run ``seconds``, calling ``each_0_1_s()`` every 0.1 s (a 10 Hz setpoint stream)."""
+    for _ in range(int(round(seconds * 10))):
+        if each_0_1_s is not None:
+            each_0_1_s()
+        sim.run_for(0.1)
+
+
+def texts(sim) -> list[str]:
+    return [t for _, _, t in sim.autopilot.statustexts]
+
+
+def test_auto_disarm_on_the_ground_after_disarm_delay(mission_path):
+    sim = make_sim(mission_path)
+    sim.run_for(0.05)
+    ap = sim.autopilot
+    assert ap.set_mode(modes.GUIDED) and ap.arm(forced=False) == 0
+    sim.run_for(9.0)
+    assert ap.armed
+    sim.run_for(1.5)
+    assert not ap.armed and "Disarming motors" in texts(sim)
+
+
+def test_position_target_is_held_beyond_guid_timeout(mission_path):
+    sim = make_sim(mission_path)
+    take_off(sim)
+    sim.autopilot.mode.set_destination((2.0, 1.0, -2.5))
+    sim.run_for(12.0)
+    pos = sim.physics.state.pos_ned_m
+    assert math.dist(pos, (2.0, 1.0, -2.5)) < 0.15
+
+
+def test_body_rate_target_stops_after_guid_timeout(mission_path):
+    sim = make_sim(mission_path)
+    take_off(sim)
+    ap = sim.autopilot
+    fly(sim, 1.0, lambda: ap.mode.set_angle(None, (0.0, 0.0, 0.5), 0.0, None))
+    assert abs(sim.physics.state.omega_frd_rad_s[2] - 0.5) < 0.05
+    sim.run_for(2.5)
+    assert abs(sim.physics.state.omega_frd_rad_s[2] - 0.5) < 0.05  # still yawing: inside GUID_TIMEOUT
+    sim.run_for(2.0)
+    assert abs(sim.physics.state.omega_frd_rad_s[2]) < 0.05  # levelled and stopped
+    assert ap.armed and abs(sim.physics.state.pos_ned_m[2] + 2.0) < 0.3
+
+
+def test_brake_stops_a_fast_vehicle_and_holds(mission_path):
+    sim = make_sim(mission_path)
+    take_off(sim)
+    ap = sim.autopilot
+    fly(sim, 3.0, lambda: ap.mode.start_velaccel((3.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    assert sim.physics.state.vel_ned_m_s[0] > 2.5
+    north_at_brake = sim.physics.state.pos_ned_m[0]
+    assert ap.set_mode(modes.BRAKE)
+    sim.run_for(2.5)
+    st = sim.physics.state
+    assert abs(st.vel_ned_m_s[0]) < 0.3
+    assert st.pos_ned_m[0] - north_at_brake < 2.5  # 3 m/s: ~0.6 m at 7.5 m/s/s, plus the attitude lag
+    held = st.pos_ned_m[0]
+    sim.run_for(3.0)
+    assert abs(sim.physics.state.pos_ned_m[0] - held) < 0.2
+
+
+def test_pilot_mode_change_fault_switches_to_loiter_which_holds(mission_path):
+    sim = make_sim(mission_path, faults=["mode:LOITER@5"])
+    take_off(sim)
+    ap = sim.autopilot
+    fly(sim, 2.0, lambda: ap.mode.start_velaccel((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        if isinstance(ap.mode, modes.GuidedMode) else None)
+    assert ap.mode.name == "LOITER" and "Mode LOITER" in texts(sim)
+    held = sim.physics.state.pos_ned_m[0]
+    sim.run_for(4.0)
+    assert abs(sim.physics.state.pos_ned_m[0] - held) < 0.5
+
+
+def test_rtl_climbs_returns_home_and_lands(mission_path):
+    sim = make_sim(mission_path)
+    ap = sim.autopilot
+    ap.params.set("RTL_ALT", 400)  # cm
+    take_off(sim)
+    ap.mode.set_destination((5.0, 0.0, -2.0))
+    sim.run_for(6.0)
+    assert ap.set_mode(modes.RTL)
+    peak_up_m = 0.0
+    for _ in range(400):
+        sim.run_for(0.1)
+        peak_up_m = max(peak_up_m, -sim.physics.state.pos_ned_m[2])
+        if not ap.armed:
+            break
+    pos = sim.physics.state.pos_ned_m
+    assert not ap.armed and ap.mode.name == "RTL"
+    assert peak_up_m > 3.8 and math.hypot(pos[0], pos[1]) < 0.3 and pos[2] > -0.3
+
+
+def test_battery_failsafe_low_triggers_rtl(mission_path):
+    sim = make_sim(mission_path, faults=["lowbatt@6"])
+    ap = sim.autopilot
+    ap.params.set("BATT_FS_LOW_ACT", 2)  # RTL
+    take_off(sim)
+    sim.run_for(2.0 + ap.params["BATT_LOW_TIMER"] - 0.5)
+    assert ap.mode.name == "GUIDED"  # below BATT_LOW_VOLT, but not for BATT_LOW_TIMER yet
+    sim.run_for(1.0)
+    assert ap.mode.name == "RTL"
+    assert any(t.startswith("Battery 1 is low") for t in texts(sim))
+
+
+def climb_into_branch(sim: Simulator) -> None:
+    """Take off under the branch: the gripper hits it from below and closes (SPARO's snap-on)."""
+    take_off(sim, alt_m=3.0)
+    sim.run_for(2.0)
+    assert sim.physics.gripper.attached_target == "branch-1", sim.physics.gripper.events
+
+
+def test_perched_with_idle_throttle_is_declared_landed_as_arducopter_does(perch_mission_path):
+    sim = make_sim(perch_mission_path)
+    climb_into_branch(sim)
+    ap = sim.autopilot
+    # Attitude target, thrust as thrust (GUID_OPTIONS bit 3) at zero: motors at the lower limit,
+    # and the branch carries the weight, so the accelerometer reads as on the ground.
+    ap.params.set("GUID_OPTIONS", 8)
+    # (With no thrust the body first swings about the branch; once still, 1 s of the criteria.)
+    fly(sim, 4.0, lambda: ap.mode.set_angle(None, (0.0, 0.0, 0.0), None, 0.0))
+    assert ap.land_complete and "Land complete" in texts(sim)
+    assert -sim.physics.state.pos_ned_m[2] > 2.0  # still hanging from the branch
+    fly(sim, 10.0, lambda: ap.mode.set_angle(None, (0.0, 0.0, 0.0), None, 0.0))
+    assert not ap.armed  # auto-disarm after DISARM_DELAY, on the perch
+    assert sim.physics.gripper.attached_target == "branch-1"
+
+
+@pytest.mark.parametrize("thrust", [0.2, None])
+def test_perched_with_throttle_above_the_lower_limit_stays_flying(perch_mission_path, thrust):
+    """What the application must do while perched: keep thrust above the lower limit (thrust-as-
+    thrust 0.2 here, about half hover), or hold altitude with the climb-rate reading (0.5 -> 0)."""
+    sim = make_sim(perch_mission_path)
+    climb_into_branch(sim)
+    ap = sim.autopilot
+    if thrust is not None:
+        ap.params.set("GUID_OPTIONS", 8)
+    fly(sim, 14.0, lambda: ap.mode.set_angle(None, (0.0, 0.0, 0.0), 0.0 if thrust is None else None, thrust))
+    assert ap.armed and not ap.land_complete
+    assert sim.physics.gripper.attached_target == "branch-1"
+
+
+def test_land_mode_while_perched_disarms_on_the_branch(perch_mission_path):
+    sim = make_sim(perch_mission_path)
+    climb_into_branch(sim)
+    ap = sim.autopilot
+    assert ap.set_mode(modes.LAND)
+    sim.run_for(6.0)
+    assert not ap.armed and -sim.physics.state.pos_ned_m[2] > 2.0
+
+
+def test_attitude_quaternion_target_tilts_and_flies_that_way(mission_path):
+    sim = make_sim(mission_path)
+    take_off(sim)
+    ap = sim.autopilot
+    nose_down = modes.quat_from_euler(0.0, math.radians(-10.0), 0.0)  # FRD: negative pitch = nose down
+    fly(sim, 2.0, lambda: ap.mode.set_angle(nose_down, (0.0, 0.0, 0.0), 0.0, None))
+    st = sim.physics.state
+    assert abs(math.degrees(modes.quat_to_euler(tuple(st.quat_wxyz))[1]) + 10.0) < 2.0
+    assert st.vel_ned_m_s[0] > 1.0 and abs(st.pos_ned_m[2] + 2.0) < 0.3  # north, altitude held
