@@ -1,0 +1,428 @@
+"""MavsdkLink against the simulated ArduCopter, through real MAVLink (MAVSDK <-> UDP <-> sparo-sim).
+
+Each test starts `sparo-sim` as a subprocess on free loopback ports and reads the simulator's true
+state over its truth channel, so a frame mistake in the link cannot cancel itself out: the
+simulator works in NED, the link speaks ENU, and the assertions compare against the truth.
+Flights read as narratives: connect, get ready, arm, take off, fly, land.
+"""
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+import time
+
+import pytest
+
+from sparo_mission import frames
+from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.mission.config import SafetySettings, VehicleLimits
+from sparo_mission.types import PositionTarget, RateThrustTarget
+from sparo_mission.vehicle.mavsdk_link import MavsdkLink, geofence_around
+from sparo_mission.vehicle.port import VehicleError
+
+sparo_sim_truth = pytest.importorskip("sparo_sim.truth")
+SimProcess = sparo_sim_truth.SimProcess
+
+LIMITS = VehicleLimits()
+SAFETY = SafetySettings()
+FENCE = geofence_around([(0.0, 0.0, 3.0)], margin_m=5.0)
+TAKEOFF_ALT_M = 1.5
+
+# Parameters the simulator does not have at all (see the report): preflight names them, and
+# nothing can set them.
+SIM_MISSING_PARAMS = {"param BATT_MONITOR"}
+
+
+class Flight:
+    """One simulator + one link, and the small helpers the narratives need."""
+
+    def __init__(self, sim, link: MavsdkLink):
+        self.sim = sim
+        self.link = link
+        self._truth_lock = threading.Lock()   # TruthClient is one socket: one request at a time
+
+    def truth_sync(self) -> dict:
+        with self._truth_lock:
+            return self.sim.truth.state()
+
+    async def truth(self) -> dict:
+        return await asyncio.to_thread(self.truth_sync)
+
+    async def inject(self, spec: str) -> None:
+        def inject():
+            with self._truth_lock:
+                self.sim.truth.inject(spec)
+        await asyncio.to_thread(inject)
+
+    async def until_truth(self, predicate, timeout_s: float, what: str) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = await self.truth()
+            if predicate(st):
+                return st
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{what}: not within {timeout_s} s; truth mode={st['mode']} armed={st['armed']} "
+                                     f"pos_enu={st['pos_enu_m']}")
+            await asyncio.sleep(0.05)
+
+    async def until(self, predicate, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{what}: not within {timeout_s} s; link state {self.link.state}")
+            await asyncio.sleep(0.02)
+
+    async def ready_and_configured(self) -> None:
+        await self.link.wait_ready(30.0)
+        await self.link.configure_parameters()
+        report = await self.link.preflight()
+        assert {c.name for c in report.failures()} <= SIM_MISSING_PARAMS, report.failures()
+
+    async def take_off(self) -> None:
+        await self.ready_and_configured()
+        await self.link.arm()
+        await self.link.takeoff(TAKEOFF_ALT_M)
+        await self.until_truth(lambda s: s["pos_enu_m"][2] > TAKEOFF_ALT_M - 0.1, 20.0, "takeoff altitude")
+        await asyncio.sleep(1.0)  # settle
+
+    def hover_here(self) -> PositionTarget:
+        st = self.link.state
+        return PositionTarget(p_m=st.p_m, yaw_rad=st.yaw_rad)
+
+    async def land_and_disarm(self) -> None:
+        await self.link.land()
+        await self.until_truth(lambda s: s["mode"] == "LAND", 3.0, "LAND mode")
+        await self.until_truth(lambda s: s["land_complete"], 30.0, "landed")
+        if self.link.state.armed:
+            await self.link.disarm()
+        await self.until_truth(lambda s: not s["armed"], 5.0, "disarmed")
+
+
+@pytest.fixture
+async def flight(request):
+    args = getattr(request, "param", [])  # extra sparo-sim arguments (indirect parametrisation)
+    sim = SimProcess(None, ekf_ready_s=1.0, args=args)
+    sim.start()
+    link = MavsdkLink(LIMITS, SAFETY, geofence_m=FENCE, on_status=print)
+    try:
+        await link.connect(sim.mavsdk_url, 15.0)
+        yield Flight(sim, link)
+    finally:
+        try:
+            await link.close()
+        finally:
+            sim.stop()
+
+
+# ------------------------------------------------------------------------------------------------
+
+async def test_connect_streams_ready_and_preflight(flight):
+    link = flight.link
+    # Streams were requested: LOCAL_POSITION_NED arrives at ~50 Hz (ArduCopter sends nothing unasked).
+    stamps = set()
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:
+        stamps.add(link.state.stamp_s)
+        await asyncio.sleep(0.005)
+    assert len(stamps) >= 30, f"only {len(stamps)} position updates in 1 s"
+    assert link.state.link_ok and link.state.link_age_s < 0.2
+
+    await link.wait_ready(30.0)
+    state, truth = link.state, await flight.truth()
+    assert state.armable and state.home_set and state.mode == "STABILIZE" and not state.armed
+    assert state.p_m == pytest.approx(truth["pos_enu_m"], abs=0.05)
+    # yaw: the simulator's NED yaw, converted, is our ENU yaw
+    assert frames.wrap_pi(state.yaw_rad - frames.yaw_ned_to_enu(truth["yaw_rad"])) == pytest.approx(0.0, abs=0.02)
+
+    # Preflight reads the parameters and names each wrong one with its value and the expectation.
+    report = await link.preflight()
+    failed = {c.name: c.detail for c in report.failures()}
+    for name in ("param GUID_OPTIONS", "param FS_GCS_ENABLE", "param MAV_GCS_SYSID"):
+        assert name in failed, f"{name} not reported: {failed}"
+    assert "GUID_OPTIONS = 0" in failed["param GUID_OPTIONS"] and "bit 3" in failed["param GUID_OPTIONS"]
+    assert "MAV_GCS_SYSID = 255" in failed["param MAV_GCS_SYSID"] and "expected 1" in failed["param MAV_GCS_SYSID"]
+    assert link.params["MOT_THST_HOVER"] == pytest.approx(link.thrust_hover_norm)
+    for ok_name in ("link", "prearm", "estimator", "home", "battery"):
+        assert ok_name not in failed, failed
+
+    # configure_parameters only on request; afterwards only what the simulator lacks remains.
+    changes = await link.configure_parameters()
+    assert any(c.startswith("GUID_OPTIONS 0 -> 8") for c in changes), changes
+    report = await link.preflight()
+    assert {c.name for c in report.failures()} <= SIM_MISSING_PARAMS, report.failures()
+
+
+@pytest.mark.parametrize("flight", [["--param-names", "legacy"]], indirect=True, ids=["legacy-names"])
+async def test_preflight_reads_pre_4_8_parameter_names(flight):
+    link = flight.link
+    await link.wait_ready(30.0)
+    report = await link.preflight()
+    names = {c.name for c in report.checks}
+    assert "param SYSID_MYGCS" in names and "param MAV_GCS_SYSID" not in names
+    changes = await link.configure_parameters()
+    assert "SYSID_MYGCS 255 -> 1" in changes
+    assert link.params["SYSID_MYGCS"] == 1
+    report = await link.preflight()
+    assert {c.name for c in report.failures()} <= SIM_MISSING_PARAMS, report.failures()
+
+
+async def test_fly_north_yaw_brake_land(flight):
+    link = flight.link
+    await flight.take_off()
+    state, truth = link.state, await flight.truth()
+    assert state.armed and state.in_air and state.mode == "GUIDED"
+    assert state.p_m[2] == pytest.approx(truth["pos_enu_m"][2], abs=0.1)
+
+    streamer = SetpointStreamer(link)
+    start = flight.hover_here()
+    await link.start_guided(start)
+    streamer.set_source(lambda t: start)
+    streamer.start()
+    try:
+        # 1 m north = ENU +y = NED +x, at 0.5 m/s
+        x0, y0, z0 = start.p_m
+
+        def north(t_s: float) -> PositionTarget:
+            d = min(1.0, 0.5 * t_s)
+            return PositionTarget(p_m=(x0, y0 + d, z0), v_m_s=(0.0, 0.5 if d < 1.0 else 0.0, 0.0), yaw_rad=start.yaw_rad)
+
+        truth0 = await flight.truth()
+        streamer.set_source(north)
+        await asyncio.sleep(4.5)
+        truth1 = await flight.truth()
+        moved_ned = [b - a for a, b in zip(truth0["pos_ned_m"], truth1["pos_ned_m"])]
+        assert moved_ned[0] == pytest.approx(1.0, abs=0.15), f"north (NED x) moved {moved_ned}"
+        assert abs(moved_ned[1]) < 0.15 and abs(moved_ned[2]) < 0.15, moved_ned
+        assert link.state.p_m[1] == pytest.approx(y0 + 1.0, abs=0.15)
+
+        # A positive ENU yaw rate turns the nose counter-clockwise (seen from above): NED yaw decreases.
+        yaw_enu0 = link.state.yaw_rad
+        yaw_ned0 = truth1["yaw_rad"]
+        hover = RateThrustTarget(w_rad_s=(0.0, 0.0, 0.5), thrust_n=LIMITS.hover_thrust_n)
+        streamer.set_source(lambda t: hover)
+        await asyncio.sleep(2.0)
+        after_turn = flight.hover_here()
+        streamer.set_source(lambda t: after_turn)
+        truth2 = await flight.truth()
+        turned_ned = frames.wrap_pi(truth2["yaw_rad"] - yaw_ned0)
+        assert -1.3 < turned_ned < -0.7, f"NED yaw changed {math.degrees(turned_ned):.0f} deg (expected about -57)"
+        turned_enu = frames.wrap_pi(link.state.yaw_rad - yaw_enu0)
+        assert 0.7 < turned_enu < 1.3, f"ENU yaw changed {math.degrees(turned_enu):.0f} deg"
+        assert abs(truth2["pos_enu_m"][2] - z0) < 0.5, "normalised hover thrust did not hold altitude"
+        await asyncio.sleep(1.5)
+
+        # Yaw *rate* with a held position (what yaw-open does): counter-clockwise again, in place,
+        # through +-180 deg more than once (unwrapped from the wrapped telemetry).
+        here = flight.hover_here()
+        unwrapper = frames.YawUnwrapper(link.state.yaw_rad)
+        truth3 = await flight.truth()
+        streamer.set_source(lambda t: PositionTarget(p_m=here.p_m, yaw_rad=None, yaw_rate_rad_s=math.radians(90.0)))
+        t_end = time.monotonic() + 4.5
+        while time.monotonic() < t_end:
+            unwrapper.update(link.state.yaw_rad)
+            await asyncio.sleep(0.02)
+        after_spin = flight.hover_here()
+        streamer.set_source(lambda t: after_spin)
+        truth4 = await flight.truth()
+        spun_deg = math.degrees(unwrapper.value_rad - frames.wrap_pi(here.yaw_rad))
+        assert 330.0 < spun_deg < 450.0, f"yaw-rate target turned {spun_deg:.0f} deg in 4.5 s at 90 deg/s"
+        drift_m = math.dist(truth3["pos_enu_m"], truth4["pos_enu_m"])
+        assert drift_m < 0.2, f"position not held while yawing: moved {drift_m:.2f} m"
+        await asyncio.sleep(1.0)
+
+        stats = streamer.stats()
+        timing = link.send_timing()
+        print(f"\nstreamer at the simulator: {stats.summary()}")
+        print(f"send(): p50 {timing.p50_s * 1e6:.0f} us, p99 {timing.p99_s * 1e6:.0f} us, max {timing.max_s * 1e6:.0f} us")
+        assert stats.period_p50_s == pytest.approx(0.010, abs=0.002)
+    finally:
+        await streamer.stop()
+
+    # hold = BRAKE, seen by the simulator and in our state
+    await link.hold()
+    await flight.until_truth(lambda s: s["mode"] == "BRAKE", 2.0, "BRAKE")
+    assert link.state.mode == "BRAKE" and not link.state.mode_external
+    await link.return_to_launch()
+    await flight.until_truth(lambda s: s["mode"] == "RTL", 3.0, "RTL")
+    await flight.until(lambda: link.state.mode == "RTL", 3.0, "RTL in state.mode")
+    assert not link.state.mode_external
+    await flight.land_and_disarm()
+    assert not link.state.armed
+
+
+async def test_pilot_mode_change_shows_in_state(flight):
+    link = flight.link
+    await link.wait_ready(30.0)
+    changes = []
+    link.add_mode_listener(lambda old, new, external: changes.append((old, new, external)))
+    await flight.inject("mode:LOITER")
+    await flight.until(lambda: link.state.mode == "LOITER", 3.0, "LOITER in state.mode")
+    assert link.state.mode_external
+    await asyncio.sleep(0.05)
+    assert changes[-1] == ("STABILIZE", "LOITER", True)
+    # our own mode command is not "external", and takes the flag back
+    await link.hold()
+    assert link.state.mode == "BRAKE" and not link.state.mode_external
+    await asyncio.sleep(0.05)
+    assert changes[-1] == ("LOITER", "BRAKE", False)
+
+
+async def test_link_loss_and_recovery(flight):
+    link = flight.link
+    await link.wait_ready(30.0)
+    assert link.state.link_ok
+    t_cut = time.monotonic()
+    await flight.inject("cut:4")
+    await flight.until(lambda: not link.state.link_ok, 2.5, "link_ok False during a cut")
+    detected_s = time.monotonic() - t_cut
+    print(f"\nlink loss detected after {detected_s:.2f} s")
+    await flight.until(lambda: link.state.link_ok, 10.0, "link_ok True after the cut")
+    # MAVSDK saw the link drop (3 s without heartbeat) and come back: streams requested again
+    await flight.until(lambda: link.reconnects >= 1, 5.0, "reconnect noticed")
+    stamp = link.state.stamp_s
+    await asyncio.sleep(0.3)
+    assert link.state.stamp_s > stamp, "telemetry not flowing after the reconnect"
+
+
+async def test_commands_fail_with_a_clear_error(flight):
+    link = flight.link
+    await link.wait_ready(30.0)
+    await flight.inject("arm-refuse:Throttle too high")
+    with pytest.raises(VehicleError, match="arm"):
+        await link.arm()
+    assert not link.state.armed
+
+
+async def test_gcs_failsafe_lands_when_this_process_goes_silent(flight):
+    """After configure_parameters, the autopilot's GCS failsafe watches *our* heartbeats: when
+    MAVSDK goes away (the process died), the simulated ArduCopter lands by itself."""
+    link = flight.link
+    await flight.take_off()
+    assert link.params["FS_GCS_ENABLE"] != 0 and link.params["MAV_GCS_SYSID"] == link.sysid
+    timeout_s = link.params["FS_GCS_TIMEOUT"]
+    await link.start_guided(flight.hover_here())
+    t_silent = time.monotonic()
+    await link.close()  # no more heartbeats from sysid 1
+    st = await flight.until_truth(lambda s: s["mode"] == "LAND", timeout_s + 2.0, "GCS failsafe LAND")
+    assert st["failsafe"]["gcs"]
+    elapsed_s = time.monotonic() - t_silent
+    print(f"\nGCS failsafe: LAND {elapsed_s:.1f} s after our last heartbeat (FS_GCS_TIMEOUT {timeout_s:g} s)")
+    assert timeout_s - 1.0 <= elapsed_s <= timeout_s + 2.0
+
+
+def _watch_for_brake(flight: Flight, stop: threading.Event, seen: list) -> None:
+    """Thread: poll the truth until the simulator is in BRAKE; record when (monotonic)."""
+    while not stop.is_set():
+        try:
+            st = flight.truth_sync()
+        except Exception:
+            continue
+        if st["mode"] == "BRAKE":
+            seen.append(time.monotonic())
+            return
+        time.sleep(0.005)
+
+
+async def _stream_with_watchdog(flight: Flight):
+    link = flight.link
+    streamer = SetpointStreamer(link)
+    watchdog = Watchdog(streamer, link, setpoint_timeout_s=SAFETY.setpoint_timeout_s)
+    hover = flight.hover_here()
+    await link.start_guided(hover)
+    streamer.set_source(lambda t: hover)
+    streamer.start()
+    watchdog.start()
+    await asyncio.sleep(1.0)
+    assert not watchdog.fired.is_set()
+    return streamer, watchdog
+
+
+async def test_watchdog_brakes_the_vehicle(flight):
+    link = flight.link
+    await flight.take_off()
+
+    # 1) the streaming task dies: the asyncio watchdog commands BRAKE
+    streamer, watchdog = await _stream_with_watchdog(flight)
+    stop, seen = threading.Event(), []
+    watcher = threading.Thread(target=_watch_for_brake, args=(flight, stop, seen), daemon=True)
+    watcher.start()
+    try:
+        streamer.task.cancel()
+        await asyncio.wait_for(watchdog.fired.wait(), 2.0)
+        await asyncio.to_thread(watcher.join, 3.0)
+    finally:
+        stop.set()
+        await watchdog.stop()
+        await streamer.stop()
+    assert seen, "the simulator never went to BRAKE"
+    reaction_s = seen[0] - streamer.last_sent_s
+    print(f"\nwatchdog, task killed: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms")
+    assert 0.2 <= reaction_s <= 0.35
+    # Nothing resends behind our back (MAVSDK's offboard plugin would send 20 setpoints a second):
+    # with the stream dead, the simulator hears little more than our 1 Hz heartbeat.
+    before = (await flight.truth())["link"]["packets_in"]
+    await asyncio.sleep(2.0)
+    after = (await flight.truth())["link"]["packets_in"]
+    print(f"packets from us in 2 s with the stream dead: {after - before}")
+    assert after - before <= 10, f"{after - before} packets in 2 s with the stream dead"
+
+    # 2) the event loop freezes: the watchdog thread commands BRAKE while the loop is blocked
+    await flight.until_truth(lambda s: s["mode"] == "BRAKE", 1.0, "still BRAKE")
+    streamer, watchdog = await _stream_with_watchdog(flight)
+    await flight.until_truth(lambda s: s["mode"] == "GUIDED", 2.0, "GUIDED again")
+    stop, seen = threading.Event(), []
+    watcher = threading.Thread(target=_watch_for_brake, args=(flight, stop, seen), daemon=True)
+    watcher.start()
+    try:
+        t_freeze = time.monotonic()
+        time.sleep(0.6)  # the loop is frozen: no asyncio task runs
+        t_thaw = time.monotonic()
+        await asyncio.wait_for(watchdog.fired.wait(), 2.0)
+        await asyncio.to_thread(watcher.join, 3.0)
+    finally:
+        stop.set()
+        await watchdog.stop()
+        await streamer.stop()
+    assert seen, "the simulator never went to BRAKE"
+    reaction_s = seen[0] - streamer.last_sent_s
+    print(f"watchdog, loop frozen: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms "
+          f"(BRAKE {t_thaw - seen[0]:.2f} s before the loop thawed)")
+    assert seen[0] < t_thaw, "BRAKE only came after the loop thawed: the thread path did not work"
+    assert 0.2 <= reaction_s <= 0.35
+    assert streamer.last_sent_s < t_freeze + 0.011  # nothing was sent during or after the freeze
+    assert link.state.mode == "BRAKE"
+
+    await flight.land_and_disarm()
+
+
+# ------------------------------------------------------------------------------------------------
+# Connection forms and failures
+
+async def test_connect_with_udpout_to_a_listening_vehicle():
+    with SimProcess(None, ekf_ready_s=1.0, udp_in=True) as sim:
+        assert sim.mavsdk_url.startswith("udpout://")
+        link = MavsdkLink(LIMITS, SAFETY, geofence_m=FENCE, on_status=None)
+        try:
+            await link.connect(sim.mavsdk_url, 15.0)
+            await link.wait_ready(30.0)
+            assert link.state.link_ok and link.state.mode == "STABILIZE"
+        finally:
+            await link.close()
+
+
+async def test_no_autopilot_is_a_clear_error():
+    link = MavsdkLink(LIMITS, SAFETY, geofence_m=FENCE, on_status=None)
+    port = sparo_sim_truth.free_udp_port()
+    t0 = time.monotonic()
+    with pytest.raises(VehicleError, match=r"no autopilot heartbeat on udpin://127\.0\.0\.1:\d+ within 1 s"):
+        await link.connect(f"udpin://127.0.0.1:{port}", 1.0)
+    assert time.monotonic() - t0 < 3.0
+    with pytest.raises(VehicleError, match="not connected"):
+        link.send(PositionTarget(p_m=(0.0, 0.0, 1.0)))
+
+
+async def test_malformed_url_is_a_clear_error():
+    link = MavsdkLink(LIMITS, SAFETY, geofence_m=FENCE, on_status=None)
+    with pytest.raises(VehicleError, match="cannot open connection 'udpin://:14540'"):
+        await link.connect("udpin://:14540", 1.0)
