@@ -15,6 +15,7 @@ import sys
 
 import yaml
 
+from sparo_sim import json_backend
 from sparo_sim.faults import Faults, FaultSpecError
 from sparo_sim.link import parse_host_port
 from sparo_sim.params import NAMES_4_8, NAMES_LEGACY
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ArduCopter 4.8 parameter names (default) or the pre-4.8 ones")
     p.add_argument("--stream-default", action="store_true",
                    help="stream a default telemetry set without being asked (real ArduCopter does not)")
+    json_backend.add_arguments(p)  # --ardupilot-json: serve real ArduCopter SITL as its physics
     return p
 
 
@@ -58,6 +60,8 @@ def parse_wind(text: str) -> tuple[float, float, float]:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.ardupilot_json:
+        return json_backend.main_from_args(args)
     try:
         direction, address = ("in", parse_host_port(args.udp_in)) if args.udp_in else \
             ("out", parse_host_port(args.udp_out or DEFAULT_UDP_OUT))

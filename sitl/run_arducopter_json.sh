@@ -1,0 +1,145 @@
+#!/usr/bin/env bash
+# Fly a user-provided ArduCopter SITL binary (the real flight code) over sparo-sim's physics
+# (quadrotor, SPARO gripper, targets, ground) with ArduPilot's JSON backend, all on loopback.
+#
+#   sitl/run_arducopter_json.sh ARDUCOPTER_BINARY MISSION [--speedup K] [--instance N]
+#        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
+#        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--wipe] [--dry]
+#
+#   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
+#   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
+#   --ardupilot-dir D  ArduPilot source tree for copter.parm + copter-X.parm (default $ARDUPILOT_DIR,
+#                      else guessed from BINARY in D/build/sitl/bin/)
+#   --udp (default)    SERIAL0 sends MAVLink to 127.0.0.1:14540+10N -> connect udpin://127.0.0.1:14540
+#   --tcp              SERIAL0 is a TCP server on 5760+10N          -> connect tcpout://127.0.0.1:5760
+#   --physics-rate HZ  fixed physics step of the backend (default 1200; 400 runs ~3x faster)
+#   --truth-port P     the backend's JSON truth channel on udp 127.0.0.1:P (tests read it)
+#   --start-perched T  start hanging from mission target T instead of on the ground
+#   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
+#   --dry              print the two commands instead of running them
+#
+# Environment: ARDUPILOT_DIR (see above), PYTHON (interpreter with sparo_sim, default python3),
+# SPARO_SITL_RUN_DIR (working directories, default sitl/run/).
+#
+# Expect ~40 s of simulated time before ArduCopter can arm (EKF origin ~19 s, GPS in use ~41 s):
+# at 1x that is 40 s of waiting. --speedup helps up to what the lockstep pair sustains (estimated
+# ~2-2.5x with 1200 Hz physics, ~6x with --physics-rate 400; docs/ardupilot-json-sitl.md).
+# Stop with Ctrl-C: ArduPilot is stopped first, then the backend (a SITL blocked on a missing
+# backend ignores SIGTERM).
+set -euo pipefail
+
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+usage() { sed -n '5,24p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
+
+[[ $# -ge 2 ]] || usage
+binary="$1"; mission="$2"; shift 2
+[[ -x "$binary" ]] || die "not an executable: $binary"
+[[ -f "$mission" ]] || die "no such mission file: $mission"
+
+speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0
+ardupilot_dir="${ARDUPILOT_DIR:-}"
+home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --speedup) speedup="${2:?--speedup needs K}"; shift ;;
+    --instance) instance="${2:?--instance needs N}"; shift ;;
+    --ardupilot-dir) ardupilot_dir="${2:?}"; shift ;;
+    --udp) transport=udp ;;
+    --tcp) transport=tcp ;;
+    --physics-rate) rate="${2:?}"; shift ;;
+    --truth-port) truth_port="${2:?}"; shift ;;
+    --start-perched) perched="${2:?}"; shift ;;
+    --home) home="${2:?}"; shift ;;
+    --wipe) wipe=1 ;;
+    --dry) dry=1 ;;
+    -h|--help) usage ;;
+    *) echo "run_arducopter_json.sh: unknown option $1" >&2; usage ;;
+  esac
+  shift
+done
+[[ "$instance" =~ ^[0-9]+$ ]] || die "--instance must be a number"
+
+# ArduPilot's own default parameters (copter.parm alone is a plus frame; copter-X.parm makes it X).
+if [[ -z "$ardupilot_dir" ]]; then
+  guess="$(cd "$(dirname "$binary")/../../.." 2>/dev/null && pwd || true)"
+  [[ -n "$guess" && -f "$guess/Tools/autotest/default_params/copter.parm" ]] && ardupilot_dir="$guess"
+fi
+[[ -n "$ardupilot_dir" ]] || die "set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: copter.parm is needed"
+params_dir="$ardupilot_dir/Tools/autotest/default_params"
+copter_parm="$params_dir/copter.parm"
+copter_x_parm="$params_dir/copter-X.parm"
+[[ -f "$copter_x_parm" ]] || copter_x_parm="$params_dir/copter-x.parm"
+ours="$here/params/sparo-arducopter.parm"
+for f in "$copter_parm" "$copter_x_parm" "$ours"; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
+defaults="$copter_parm,$copter_x_parm,$ours"   # later files override earlier ones
+
+if [[ "$transport" == tcp ]]; then
+  serial0="tcp:0"; connect="tcpout://127.0.0.1:$((5760 + 10 * instance))"
+else
+  port=$((14540 + 10 * instance)); serial0="udpclient:127.0.0.1:$port"; connect="udpin://127.0.0.1:$port"
+fi
+
+python="${PYTHON:-python3}"
+backend_cmd=("$python" -m sparo_sim.json_backend "$(cd "$(dirname "$mission")" && pwd)/$(basename "$mission")"
+             --instance "$instance" --physics-rate "$rate")
+[[ -n "$truth_port" ]] && backend_cmd+=(--truth-port "$truth_port")
+[[ -n "$perched" ]] && backend_cmd+=(--start-perched "$perched")
+# --rate: SITL's initial frame rate; it then follows the step of our timestamps anyway.
+sitl_cmd=("$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")" --model JSON --speedup "$speedup"
+          --rate "$rate" -I "$instance" --home "$home" --defaults "$defaults" --serial0 "$serial0")
+(( wipe )) && sitl_cmd+=(--wipe)
+
+if (( dry )); then printf '%q ' "${backend_cmd[@]}"; echo; printf '%q ' "${sitl_cmd[@]}"; echo; exit 0; fi
+
+rundir="${SPARO_SITL_RUN_DIR:-$here/run}/json-instance-$instance"   # eeprom.bin, logs/, backend.log
+mkdir -p "$rundir"
+backend_log="$rundir/backend.log"
+# Own sessions: a Ctrl-C on the terminal reaches only this script, which stops them in order.
+detach=(); command -v setsid >/dev/null && detach=(setsid)
+
+sitl_pid="" backend_pid=""
+alive() { [[ -n "$1" ]] && kill -0 "$1" 2>/dev/null; }
+stop_pid() {  # stop_pid PID SIGNAL NAME: signal, wait up to 5 s, then SIGKILL
+  local pid="$1" sig="$2" name="$3" i
+  alive "$pid" || return 0
+  kill "-$sig" "$pid" 2>/dev/null || true
+  for i in $(seq 50); do alive "$pid" || { wait "$pid" 2>/dev/null || true; return 0; }; sleep 0.1; done
+  echo "run_arducopter_json.sh: $name ignored SIG$sig, killing it" >&2
+  kill -KILL "$pid" 2>/dev/null || true
+  wait "$pid" 2>/dev/null || true
+}
+cleanup() {
+  trap - EXIT INT TERM
+  stop_pid "$sitl_pid" TERM arducopter      # first: it needs the backend to leave its wait
+  stop_pid "$backend_pid" INT backend
+}
+trap cleanup EXIT
+trap 'exit 130' INT
+trap 'exit 143' TERM
+
+(cd "$here" && exec "${detach[@]}" "${backend_cmd[@]}") >"$backend_log" 2>&1 &
+backend_pid=$!
+for _ in $(seq 300); do   # until the backend listens (30 s; importing numpy takes a moment)
+  grep -q "listening on" "$backend_log" 2>/dev/null && break
+  alive "$backend_pid" || { cat "$backend_log" >&2; die "the backend did not start"; }
+  sleep 0.1
+done
+grep -q "listening on" "$backend_log" || { cat "$backend_log" >&2; die "the backend did not come up in 30 s"; }
+sed -n '1p' "$backend_log" >&2
+
+echo "ArduCopter SITL instance $instance over sparo-sim physics (--model JSON), speedup $speedup" >&2
+echo "parameters: $defaults" >&2
+echo "connect with: sparo-mission run MISSION --connect $connect   (backend log: $backend_log)" >&2
+(cd "$rundir" && exec "${detach[@]}" "${sitl_cmd[@]}") &
+sitl_pid=$!
+
+# Until either one ends (or Ctrl-C / SIGTERM); the EXIT trap then stops the other, in order.
+status=0
+while alive "$sitl_pid" && alive "$backend_pid"; do sleep 0.5; done
+if ! alive "$backend_pid"; then
+  echo "run_arducopter_json.sh: the backend exited; stopping ArduPilot" >&2
+  tail -n 5 "$backend_log" >&2
+  status=3
+fi
+exit "$status"

@@ -1,0 +1,696 @@
+"""ArduPilot JSON SITL backend: real ArduCopter flight code over our physics, in lockstep.
+
+    sparo-sim MISSION --ardupilot-json [--instance N]        (once wired into ``cli.py``)
+    python -m sparo_sim.json_backend MISSION [--instance N]  (works without the wiring)
+
+ArduPilot (``arducopter --model JSON``) is the client. Every physics step it sends one binary servo
+packet by UDP to 127.0.0.1:9002 + 10 N and blocks until one JSON line comes back; its clock advances
+only by the timestamps we send. Protocol as in ``libraries/SITL/SIM_JSON.cpp`` (and
+``shared/docs/ardupilot-json-sitl.md``, measured with ArduCopter 4.8.0-dev):
+
+Servo packet (little-endian, no padding)::
+
+    uint16 magic (18458) | uint16 frame_rate | uint32 frame_count | uint16 pwm[16]    40 bytes
+    uint16 magic (29569) | uint16 frame_rate | uint32 frame_count | uint16 pwm[32]    72 bytes
+
+Reply: ``"\\n" + compact JSON + "\\n"``. SIM_JSON turns every newline into a NUL and parses only
+the text between the last two NULs, so a line without the leading newline is dropped when it is the
+first one. Keys are found by substring (``strstr``) from the start of the line, the first match
+wins: ``velocity`` therefore comes before ``velocity_wind``, and we send nothing whose text contains
+another key. Fields, all FRD body / NED world, SI units::
+
+    timestamp        physics time [s], strictly increasing from frame to frame
+    imu.gyro         body rates [rad/s] FRD
+    imu.accel_body   specific force [m/s^2] FRD, contact forces included ((0, 0, -9.81) at rest)
+    position         NED [m] from the mission origin (see :func:`build_physics`: by default where the
+                     centre of mass rests at start, ArduCopter's EKF origin)
+    velocity         NED [m/s]
+    velocity_wind    NED [m/s] (optional, after velocity)
+    quaternion       [w, x, y, z] body -> NED
+    battery          {voltage [V], current [A]} from our battery model (optional)
+
+Lockstep rules kept here:
+
+- each servo packet with a new ``frame_count`` advances the physics by one *fixed* step
+  (1/1200 s by default). ``frame_rate`` is not used for the step: ArduPilot derives it from our
+  timestamps, so following it would be a feedback loop.
+- one reply per packet; a re-sent packet (same ``frame_count``, ArduPilot re-sends after 1 s without
+  an answer) gets the cached reply again, physics not stepped, time not advanced.
+- after a pause the socket may hold several re-sends: drain it and answer only the newest, or
+  ArduPilot runs frames behind our replies for the rest of the flight.
+- ``frame_count`` going backwards (it restarts at 0) means SITL restarted: physics reset.
+- never NaN: every number is checked; a non-finite value is replaced by the last good one, absurd
+  magnitudes are clamped, and both are logged (rate-limited).
+
+Motor model (PWM -> thrust): ArduPilot's own actuator curve, inverted. ArduCopter's mixer works in
+thrust fractions ``f`` (0..1, linear in thrust) and outputs
+
+    r = thrust-curve inverse of f:   f = (1 - MOT_THST_EXPO) r + MOT_THST_EXPO r^2
+    pwm = PWM_MIN + (PWM_MAX - PWM_MIN) (MOT_SPIN_MIN + (MOT_SPIN_MAX - MOT_SPIN_MIN) r)
+
+and ArduPilot's SITL motor (``SIM_Motor::pwm_to_command`` / ``calc_thrust``) models the same curve
+in reverse. We do the same (:func:`sparo_sim.motors.pwm_to_thrust_fraction`): with the defaults
+MOT_THST_EXPO 0.65, MOT_SPIN_MIN 0.15, MOT_SPIN_MAX 0.95, PWM 1000-2000 and the frame sized so the
+2.3 kg vehicle hovers at 0.39 of full thrust (MOT_THST_HOVER 0.39), hover is ~1591 us. PWM 0
+(outputs not configured yet), 1000 (disarmed) and anything below spin-min give no thrust. Motor
+order is ArduPilot's quad X: pwm[0] front-right CCW, pwm[1] rear-left CCW, pwm[2] front-left CW,
+pwm[3] rear-right CW (see :mod:`sparo_sim.frame`); the physics adds the 30 ms motor lag.
+
+A truth side channel (:mod:`sparo_sim.truth` protocol, ``--truth-port P``) serves ``ping``,
+``state`` (physics truth, gripper, battery, backend counters) and the gripper faults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import select
+import signal
+import socket
+import struct
+import sys
+import threading
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from sparo_sim.faults import Faults
+from sparo_sim.motors import pwm_to_thrust_fraction, thrust_fraction_to_pwm
+from sparo_sim.rigid_body import GRAVITY_M_S2, quat_to_euler
+
+log = logging.getLogger("sparo_sim.json_backend")
+
+BASE_PORT = 9002
+PORT_STRIDE_PER_INSTANCE = 10
+DEFAULT_PHYSICS_RATE_HZ = 1200.0
+
+SERVO_MAGIC_16 = 18458
+SERVO_MAGIC_32 = 29569
+_HEADER = struct.Struct("<HHI")
+_PACKETS = {SERVO_MAGIC_16: struct.Struct("<HHI16H"), SERVO_MAGIC_32: struct.Struct("<HHI32H")}
+SERVO_PACKET_16_BYTES = _PACKETS[SERVO_MAGIC_16].size  # 40
+SERVO_PACKET_32_BYTES = _PACKETS[SERVO_MAGIC_32].size  # 72
+
+# Sanity bounds: beyond these the physics has blown up; clamp so ArduPilot's EKF is not fed garbage.
+_MAX_ACCEL_M_S2 = 1000.0
+_MAX_GYRO_RAD_S = 100.0
+_MAX_POS_M = 1.0e6
+_MAX_VEL_M_S = 1000.0
+_MAX_BATTERY_V = 100.0
+_MAX_BATTERY_A = 1000.0
+_FAST_PATH_LIMIT = 100.0  # every value within +-100: no field can be beyond its bound
+
+
+def backend_port(instance: int) -> int:
+    """UDP port ArduPilot's ``-I instance`` sends its servo packets to."""
+    return BASE_PORT + PORT_STRIDE_PER_INSTANCE * int(instance)
+
+
+# --------------------------------------------------------------------------------- servo packets
+@dataclass(frozen=True)
+class ServoPacket:
+    magic: int
+    frame_rate_hz: int
+    frame_count: int
+    pwm_us: tuple[int, ...]
+
+
+def parse_servo_packet(data: bytes) -> ServoPacket | None:
+    """Decode ArduPilot's servo packet; None for anything else (wrong size or magic)."""
+    if len(data) < _HEADER.size:
+        return None
+    magic = _HEADER.unpack_from(data)[0]
+    fmt = _PACKETS.get(magic)
+    if fmt is None or len(data) != fmt.size:
+        return None
+    values = fmt.unpack(data)
+    return ServoPacket(magic=values[0], frame_rate_hz=values[1], frame_count=values[2], pwm_us=values[3:])
+
+
+def pack_servo_packet(frame_count: int, pwm_us: Sequence[int], frame_rate_hz: int = 1200,
+                      channels: int = 16) -> bytes:
+    """ArduPilot's side (``SIM_JSON::output_servos``), for tests and tools: PWM beyond the given
+    ones is 0, as ArduPilot sends for unconfigured outputs."""
+    magic = SERVO_MAGIC_16 if channels == 16 else SERVO_MAGIC_32
+    if channels not in (16, 32):
+        raise ValueError("channels must be 16 or 32")
+    pwm = [int(v) for v in pwm_us][:channels]
+    pwm += [0] * (channels - len(pwm))
+    return _PACKETS[magic].pack(magic, int(frame_rate_hz) & 0xFFFF, int(frame_count) & 0xFFFFFFFF, *pwm)
+
+
+# --------------------------------------------------------------------------------- motor model
+@dataclass(frozen=True)
+class MotorModel:
+    """ArduPilot's PWM -> thrust fraction curve (module docstring), per motor, with its defaults.
+
+    ``pwm_index_per_motor[i]`` is the servo channel (0-based pwm index) driving physics motor ``i``;
+    the default is quad X, where ArduPilot's motor order equals the pwm order."""
+
+    thrust_expo: float = 0.65     # MOT_THST_EXPO
+    spin_min: float = 0.15        # MOT_SPIN_MIN
+    spin_max: float = 0.95        # MOT_SPIN_MAX
+    pwm_min_us: float = 1000.0    # MOT_PWM_MIN
+    pwm_max_us: float = 2000.0    # MOT_PWM_MAX
+    pwm_index_per_motor: tuple[int, ...] = (0, 1, 2, 3)
+
+    def thrust_fractions(self, pwm_us: Sequence[int]) -> tuple[float, ...]:
+        out = []
+        for idx in self.pwm_index_per_motor:
+            pwm = pwm_us[idx] if idx < len(pwm_us) else 0
+            out.append(pwm_to_thrust_fraction(pwm, self.spin_min, self.spin_max, self.thrust_expo,
+                                              self.pwm_min_us, self.pwm_max_us))
+        return tuple(out)
+
+    def pwm_for_thrust_fraction(self, thrust_fraction: float) -> float:
+        """The PWM [us] ArduPilot outputs for this thrust fraction (e.g. the hover PWM)."""
+        return thrust_fraction_to_pwm(thrust_fraction, self.spin_min, self.spin_max, self.thrust_expo,
+                                      self.pwm_min_us, self.pwm_max_us)
+
+
+# --------------------------------------------------------------------------------- the JSON line
+# One template per combination of optional fields: %-formatting with %r (the shortest text that
+# round-trips, valid JSON for every finite float, "1e-05" too) is ~4x faster than json.dumps and
+# fixes the key order ArduPilot's substring parser needs (velocity before velocity_wind).
+_LINE_HEAD = ('\n{"timestamp":%r,"imu":{"gyro":[%r,%r,%r],"accel_body":[%r,%r,%r]},'
+              '"position":[%r,%r,%r],"velocity":[%r,%r,%r]')
+_LINE_WIND = ',"velocity_wind":[%r,%r,%r]'
+_LINE_QUAT = ',"quaternion":[%r,%r,%r,%r]'
+_LINE_BATTERY = ',"battery":{"voltage":%r,"current":%r}'
+_TEMPLATES = {(wind, battery): _LINE_HEAD + (_LINE_WIND if wind else "") + _LINE_QUAT
+              + (_LINE_BATTERY if battery else "") + "}\n"
+              for wind in (False, True) for battery in (False, True)}
+
+
+def format_reply(timestamp_s: float, gyro_frd_rad_s, accel_body_frd_m_s2, pos_ned_m, vel_ned_m_s,
+                 quat_wxyz, wind_ned_m_s=None, battery_v_a=None) -> bytes:
+    """One reply line: leading and trailing newline, compact JSON, keys in a safe order.
+
+    Values must already be finite Python floats (see :class:`_Sanitizer`)."""
+    values = (float(timestamp_s), *gyro_frd_rad_s, *accel_body_frd_m_s2, *pos_ned_m, *vel_ned_m_s)
+    if wind_ned_m_s is not None:
+        values += tuple(wind_ned_m_s)
+    values += tuple(quat_wxyz)
+    if battery_v_a is not None:
+        values += tuple(battery_v_a)
+    line = _TEMPLATES[(wind_ned_m_s is not None, battery_v_a is not None)] % values
+    return line.encode("ascii")
+
+
+class _Sanitizer:
+    """Keeps the last good value of every field; replaces non-finite values, clamps magnitudes."""
+
+    _NAMES = ("gyro", "accel_body", "position", "velocity", "quaternion", "velocity_wind", "battery")
+
+    def __init__(self) -> None:
+        self.last: dict[str, tuple[float, ...]] = {}
+        self._last_sample: tuple | None = None  # the fast path stores the whole sample at once
+        self.events = 0
+
+    def reset(self) -> None:
+        self.last.clear()
+        self._last_sample = None
+
+    def remember(self, *sample) -> None:
+        """A sample that needed nothing: the last good values, per field, for later fallbacks."""
+        self._last_sample = sample
+
+    def _seed(self) -> None:
+        if self._last_sample is not None:
+            self.last.update((n, tuple(v)) for n, v in zip(self._NAMES, self._last_sample) if v is not None)
+            self._last_sample = None
+
+    def vec(self, name: str, values, limit: float, default: tuple[float, ...]) -> tuple[float, ...]:
+        self._seed()
+        vals = tuple(map(float, values))
+        if len(vals) == 3:  # the common case, unrolled (every comparison is False for NaN)
+            a, b, c = vals
+            if -limit <= a <= limit and -limit <= b <= limit and -limit <= c <= limit:
+                self.last[name] = vals
+                return vals
+        elif all(-limit <= x <= limit for x in vals):
+            self.last[name] = vals
+            return vals
+        # element-wise: a non-finite element takes its last good value, a huge one is clamped
+        fallback = self.last.get(name, default)
+        fixed = tuple((min(max(x, -limit), limit) if math.isfinite(x) else fallback[i])
+                      for i, x in enumerate(vals))
+        self._report(name, "non-finite" if not all(math.isfinite(x) for x in vals) else "clamped", vals)
+        self.last[name] = fixed
+        return fixed
+
+    def quat(self, values) -> tuple[float, ...]:
+        self._seed()
+        q = tuple(map(float, values))
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # NaN/inf propagate
+        if not 1e-9 < n < 1e9:
+            self._report("quaternion", "invalid", q)
+            return self.last.get("quaternion", (1.0, 0.0, 0.0, 0.0))
+        q = tuple(x / n for x in q)
+        self.last["quaternion"] = q
+        return q
+
+    def _report(self, name: str, what: str, vals) -> None:
+        self.events += 1
+        if self.events <= 10 or self.events % 1000 == 0:  # rate-limited: a blow-up repeats every step
+            log.warning("json backend: %s %s %s (event %d); sending the last good / clamped value",
+                        name, what, vals, self.events)
+
+
+# --------------------------------------------------------------------------------- the backend
+@dataclass
+class BackendStats:
+    packets_in: int = 0          # servo packets received (valid ones)
+    replies: int = 0             # JSON lines sent
+    frames_stepped: int = 0      # physics steps taken since start (all runs)
+    resends_answered: int = 0    # same frame_count again: cached reply, no step
+    drained: int = 0             # older packets dropped because a newer one was queued
+    frames_skipped: int = 0      # frame_count jumped by more than one (stepped once anyway)
+    resets: int = 0              # SITL restarts seen (frame_count went backwards)
+    malformed: int = 0           # datagrams that are not servo packets
+    sanitized: int = 0           # values replaced or clamped before sending
+    last_frame_count: int | None = None
+    last_frame_rate_hz: int | None = None
+    last_pwm_us: tuple[int, ...] = ()
+    peer: tuple[str, int] | None = None
+
+    def as_dict(self) -> dict:
+        d = dict(vars(self))
+        d["last_pwm_us"] = list(self.last_pwm_us)
+        d["peer"] = list(self.peer) if self.peer else None
+        return d
+
+
+class JsonBackend:
+    """Answers ArduPilot's servo packets with the physics state, one fixed step per frame.
+
+    ``physics`` is a :class:`sparo_sim.physics.Physics` (``step(dt_s, fractions)``, ``state``,
+    ``battery``, ``gripper``, ``wind_ned_m_s``). ``reset_physics`` puts it back to the start state
+    when SITL restarts (default: at rest on the ground at the origin, as our emulated simulator).
+    ``lock`` is held while a frame is handled, so another thread may touch the physics between
+    frames (tests do)."""
+
+    def __init__(self, physics, *, instance: int = 0, host: str = "127.0.0.1", port: int | None = None,
+                 physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ, motor_model: MotorModel | None = None,
+                 send_battery: bool = True, send_wind: bool = True,
+                 reset_physics: Callable[[object], None] | None = None,
+                 truth_port: int | None = None, truth_host: str = "127.0.0.1") -> None:
+        if not physics_rate_hz > 10.0:  # SIM_JSON only advances its clock for steps under 0.1 s
+            raise ValueError("physics_rate_hz must be above 10 Hz: ArduPilot ignores steps of 0.1 s or more")
+        if physics_rate_hz < 400.0:
+            log.warning("json backend: %g Hz physics is below ArduCopter's 400 Hz loop rate "
+                        "(ArduPilot's JSON readme: keep the physics rate above it)", physics_rate_hz)
+        self.physics = physics
+        self.physics_rate_hz = float(physics_rate_hz)
+        self.dt_s = 1.0 / self.physics_rate_hz
+        self.motor_model = motor_model or MotorModel()
+        self.send_battery, self.send_wind = send_battery, send_wind
+        self._reset_physics = reset_physics or (lambda ph: ph.reset((0.0, 0.0, 0.0), 0.0))
+        self.faults = Faults()  # only the gripper faults act here (no MAVLink link of ours)
+        self.stats = BackendStats()
+        self.lock = threading.Lock()
+        self._sanitizer = _Sanitizer()
+        self._steps_this_run = 0          # timestamp = steps x dt: exact, strictly increasing
+        self._last_reply: bytes | None = None
+        self._warned_rate = False
+
+        # No SO_REUSEADDR: on Linux it would let a second backend share the port and silently
+        # steal half of ArduPilot's packets; a busy instance must fail to start instead.
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, backend_port(instance) if port is None else port))
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.truth = None
+        if truth_port is not None:
+            from sparo_sim.truth import TruthServer
+            self.truth = TruthServer(self, truth_host, truth_port)
+
+    # -- life cycle --------------------------------------------------------------------------
+    def close(self) -> None:
+        self.sock.close()
+        if self.truth is not None:
+            self.truth.close()
+
+    def __enter__(self) -> "JsonBackend":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def timestamp_s(self) -> float:
+        return self._steps_this_run * self.dt_s
+
+    def serve(self, should_stop: Callable[[], bool] = lambda: False, idle_timeout_s: float = 0.1) -> None:
+        """Answer packets until ``should_stop()``; checked at least every ``idle_timeout_s``."""
+        while not should_stop():
+            self.serve_once(idle_timeout_s)
+
+    def serve_once(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for packets, drain them, answer the newest. Returns replies sent."""
+        socks = [self.sock] if self.truth is None else [self.sock, self.truth.sock]
+        try:
+            ready, _, _ = select.select(socks, [], [], timeout_s)
+        except InterruptedError:  # a signal: let the caller check should_stop
+            return 0
+        replies = 0
+        if self.sock in ready:
+            newest = self._drain()
+            if newest is not None:
+                with self.lock:
+                    replies = self._answer(*newest)
+        if self.truth is not None and self.truth.sock in ready:
+            with self.lock:
+                self.truth.poll()
+        return replies
+
+    # -- one frame -----------------------------------------------------------------------------
+    _MAX_DRAIN = 1000  # datagrams read per wake-up at most (a flood must not starve the loop)
+
+    def _drain(self) -> tuple[ServoPacket, tuple] | None:
+        """Read everything queued; the newest servo packet and its sender (None if there is none)."""
+        newest = None
+        for _ in range(self._MAX_DRAIN):
+            try:
+                data, addr = self.sock.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable from an earlier reply to a dead SITL
+                continue
+            pkt = parse_servo_packet(data)
+            if pkt is None:
+                self.stats.malformed += 1
+                if self.stats.malformed <= 5:
+                    log.warning("json backend: ignoring a %d-byte datagram from %s (not a servo packet)",
+                                len(data), addr)
+                continue
+            self.stats.packets_in += 1
+            if newest is not None:
+                self.stats.drained += 1
+            newest = (pkt, addr)
+        return newest
+
+    def _answer(self, pkt: ServoPacket, addr) -> int:
+        st = self.stats
+        last = st.last_frame_count
+        if last is not None and pkt.frame_count == last and self._last_reply is not None:
+            # ArduPilot did not get (or could not parse) our answer and asks again: same answer.
+            st.resends_answered += 1
+            self._send(self._last_reply, addr)
+            return 1
+        if last is not None and pkt.frame_count < last:
+            log.info("json backend: frame_count %d after %d: SITL restarted, physics reset",
+                     pkt.frame_count, last)
+            self.reset()
+            st.resets += 1
+        elif last is not None and pkt.frame_count > last + 1:
+            st.frames_skipped += pkt.frame_count - last - 1
+        if st.peer is not None and addr != st.peer:
+            log.info("json backend: servo packets now from %s:%d", *addr)
+        st.peer = addr
+        st.last_frame_count = pkt.frame_count
+        st.last_frame_rate_hz = pkt.frame_rate_hz
+        st.last_pwm_us = pkt.pwm_us
+        self._check_rate(pkt.frame_rate_hz)
+        self.step(pkt.pwm_us)
+        self._last_reply = self.reply_line()
+        self._send(self._last_reply, addr)
+        return 1
+
+    def step(self, pwm_us: Sequence[int]) -> None:
+        """The frame pipeline: faults -> PWM to thrust -> one fixed physics step -> time."""
+        ph = self.physics
+        ph.gripper.fault_no_close = self.faults.gripper_no_close
+        ph.gripper.fault_no_open = self.faults.gripper_no_open
+        fractions = self.motor_model.thrust_fractions(pwm_us)
+        ph.step(self.dt_s, fractions)
+        self._steps_this_run += 1
+        self.stats.frames_stepped += 1
+
+    def reply_line(self) -> bytes:
+        """The physics state as ArduPilot's JSON line (sanitised: never NaN)."""
+        gyro, accel, pos, vel, quat = self._sample()
+        wind = None
+        if self.send_wind:
+            wind = tuple(map(float, getattr(self.physics, "wind_ned_m_s", (0.0, 0.0, 0.0))))
+        battery = None
+        if self.send_battery:
+            b = self.physics.battery
+            battery = (float(b.voltage_v), float(b.current_a))
+        values = (tuple(gyro) + tuple(accel) + tuple(pos) + tuple(vel) + (wind or ()) + tuple(quat)
+                  + (battery or ()))
+        san = self._sanitizer
+        # Fast path, nearly every frame: all finite (a finite sum), small, a unit quaternion.
+        q_norm2 = quat[0] * quat[0] + quat[1] * quat[1] + quat[2] * quat[2] + quat[3] * quat[3]
+        if (math.isfinite(sum(values)) and -_FAST_PATH_LIMIT <= min(values) and max(values) <= _FAST_PATH_LIMIT
+                and abs(q_norm2 - 1.0) < 1e-9 and (battery is None or battery[0] >= 0.0)):
+            san.remember(gyro, accel, pos, vel, quat, wind, battery)
+            line = _TEMPLATES[(wind is not None, battery is not None)] % ((self.timestamp_s,) + values)
+            return line.encode("ascii")
+        before = san.events
+        gyro = san.vec("gyro", gyro, _MAX_GYRO_RAD_S, (0.0, 0.0, 0.0))
+        accel = san.vec("accel_body", accel, _MAX_ACCEL_M_S2, (0.0, 0.0, -GRAVITY_M_S2))
+        pos = san.vec("position", pos, _MAX_POS_M, (0.0, 0.0, 0.0))
+        vel = san.vec("velocity", vel, _MAX_VEL_M_S, (0.0, 0.0, 0.0))
+        quat = san.quat(quat)
+        if wind is not None:
+            wind = san.vec("velocity_wind", wind, _MAX_VEL_M_S, (0.0, 0.0, 0.0))
+        if battery is not None:
+            volts, amps = san.vec("battery", battery, _MAX_BATTERY_A, (0.0, 0.0))
+            battery = (min(max(0.0, volts), _MAX_BATTERY_V), amps)
+        self.stats.sanitized += san.events - before
+        return format_reply(self.timestamp_s, gyro, accel, pos, vel, quat, wind, battery)
+
+    def _sample(self):
+        """(gyro, specific force, position, velocity, quaternion) of the physics, as tuples.
+
+        ``Physics.state`` builds six NumPy arrays per call (~18 us, a sixth of a frame); without
+        sensor noise the same numbers are in the rigid body's float tuples, so read those.
+        Workaround until the physics offers a cheap tuple snapshot; a test checks both agree."""
+        ph = self.physics
+        noise = getattr(ph, "noise", None)
+        body = getattr(ph, "body", None)
+        sf = getattr(ph, "_specific_force_frd", None)
+        if (body is not None and sf is not None and noise is not None
+                and noise.gyro_std_rad_s == 0.0 and noise.accel_std_m_s2 == 0.0):
+            return body.omega_frd_rad_s, sf, body.pos_ned_m, body.vel_ned_m_s, body.quat_wxyz
+        s = ph.state  # NumPy arrays: Python floats for %r (NumPy 2 prints "np.float64(...)")
+        return (tuple(map(float, s.omega_frd_rad_s)), tuple(map(float, s.specific_force_frd_m_s2)),
+                tuple(map(float, s.pos_ned_m)), tuple(map(float, s.vel_ned_m_s)), tuple(map(float, s.quat_wxyz)))
+
+    def reset(self) -> None:
+        """SITL restarted: physics back to the start, timestamps from zero again."""
+        self._reset_physics(self.physics)
+        self._steps_this_run = 0
+        self._last_reply = None
+        self._sanitizer.reset()
+
+    def _send(self, line: bytes, addr) -> None:
+        try:
+            self.sock.sendto(line, addr)
+            self.stats.replies += 1
+        except OSError as exc:  # SITL gone; it re-sends if it is still there
+            log.warning("json backend: reply to %s failed: %s", addr, exc)
+
+    def _check_rate(self, frame_rate_hz: int) -> None:
+        # Informational only: ArduPilot's frame_rate follows 1/dt of our timestamps after start-up.
+        if not self._warned_rate and self.stats.frames_stepped > 10 * self.physics_rate_hz \
+                and abs(frame_rate_hz - self.physics_rate_hz) > 0.05 * self.physics_rate_hz:
+            self._warned_rate = True
+            log.info("json backend: ArduPilot reports frame_rate %d Hz, our fixed step is %.0f Hz",
+                     frame_rate_hz, self.physics_rate_hz)
+
+    # -- truth channel (sparo_sim.truth.TruthServer calls these) -------------------------------
+    def inject_fault(self, spec: str) -> None:
+        self.faults.add(spec, now_s=self.physics.time_s)
+
+    def truth_state(self) -> dict:
+        ph = self.physics
+        s = ph.state
+        g, b = ph.gripper, ph.battery
+        pos, vel = [float(v) for v in s.pos_ned_m], [float(v) for v in s.vel_ned_m_s]
+        roll, pitch, yaw = quat_to_euler(tuple(float(v) for v in s.quat_wxyz))
+        return {
+            "backend": "ardupilot-json",
+            "time_s": self.timestamp_s, "physics_time_s": float(s.time_s),
+            "pos_ned_m": pos, "pos_enu_m": [pos[1], pos[0], -pos[2]],
+            "vel_ned_m_s": vel, "vel_enu_m_s": [vel[1], vel[0], -vel[2]],
+            "quat_wxyz": [float(v) for v in s.quat_wxyz],
+            "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw, "yaw_deg": math.degrees(yaw),
+            "omega_frd_rad_s": [float(v) for v in s.omega_frd_rad_s],
+            "specific_force_frd_m_s2": [float(v) for v in s.specific_force_frd_m_s2],
+            "tip_pos_ned_m": [float(v) for v in ph.tip_pos_ned_m],
+            "on_ground": bool(s.on_ground),
+            "motor_thrust_n": [float(t) for t in ph.motors.thrust_n],
+            "gripper": {
+                "state": getattr(g.state, "value", str(g.state)), "contact_force_n": g.contact_force_n,
+                "winding_angle_rad": g.winding_angle_rad, "attached_target": g.attached_target,
+                "events": [_event_dict(e) for e in g.events[-50:]],
+            },
+            "battery": {"voltage_v": b.voltage_v, "current_a": b.current_a, "remaining_pct": b.remaining_pct,
+                        "consumed_mah": b.consumed_mah},
+            "collisions": [vars(e) for e in ph.events[-50:]],
+            "faults": self.faults.describe(),
+            "json": self.stats.as_dict() | {"physics_rate_hz": self.physics_rate_hz,
+                                            "address": list(self.address)},
+        }
+
+
+def _event_dict(e) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in vars(e).items()}
+
+
+# --------------------------------------------------------------------------------- entry points
+def rest_height_m(frame) -> float:
+    """Height of the centre of mass above the ground when the vehicle stands on its feet [m]."""
+    feet_depth_m = max(foot[2] for foot in frame.feet_frd_m)
+    static_m = frame.total_mass_kg * GRAVITY_M_S2 / (len(frame.feet_frd_m) * frame.foot_stiffness_n_per_m)
+    return feet_depth_m - static_m
+
+
+def build_physics(mission_path=None, *, payload_kg: float = 0.0,
+                  wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
+                  start_perched: str | None = None, origin: str = "vehicle"):
+    """The physics for ArduPilot and the function that puts it in its start state.
+
+    ``origin="vehicle"`` (default): the mission's origin is where the vehicle's centre of mass rests
+    at start, because that is ArduCopter's EKF origin and home (set from where it boots): the ground
+    plane is moved ``rest_height_m`` (~0.117 m) below the origin, so a mission point means the same
+    place in ArduPilot's LOCAL_POSITION_NED, in our truth and in the world (targets stay put).
+    ``origin="ground"``: the ground at z = 0 as in our emulated simulator; ArduPilot's local frame
+    is then ~0.117 m above the world's (every target appears that much lower to the flight code)."""
+    from dataclasses import replace
+
+    from sparo_sim.physics import Physics, WindParams
+
+    physics = Physics.from_mission(mission_path or {}, payload_kg=payload_kg,
+                                   wind=WindParams(constant_ned_m_s=tuple(wind_ned_m_s)), seed=seed)
+    if origin == "vehicle":
+        physics.world = replace(physics.world, ground_z_ned_m=physics.world.ground_z_ned_m
+                                + rest_height_m(physics.frame))
+    elif origin != "ground":
+        raise ValueError(f"origin must be 'vehicle' or 'ground', not {origin!r}")
+    if start_perched:
+        physics.world.target(start_perched)  # KeyError now rather than at a SITL restart
+
+    def start_state(ph) -> None:
+        # As the emulated simulator: at rest on the ground at the origin, whatever start_m says.
+        # A restarted SITL is a new flight: fresh battery, no old collision events either.
+        if start_perched:
+            ph.place_perched(start_perched)
+        else:
+            ph.reset((0.0, 0.0, 0.0), 0.0)
+        ph.battery.reset()
+        ph.events.clear()
+
+    start_state(physics)
+    return physics, start_state
+
+
+def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ,
+                     *, truth_port: int | None = None, payload_kg: float = 0.0,
+                     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
+                     start_perched: str | None = None, origin: str = "vehicle", send_battery: bool = True,
+                     faults: Sequence[str] = (), motor_model: MotorModel | None = None, port: int | None = None,
+                     should_stop: Callable[[], bool] | None = None, handle_signals: bool = True) -> int:
+    """Build the physics from the mission and serve ArduPilot until SIGINT/SIGTERM (or
+    ``should_stop()``). Returns a process exit code (0 = clean stop, 2 = cannot start)."""
+    try:
+        physics, start_state = build_physics(mission_path, payload_kg=payload_kg, wind_ned_m_s=wind_ned_m_s,
+                                             seed=seed, start_perched=start_perched, origin=origin)
+        backend = JsonBackend(physics, instance=instance, port=port, physics_rate_hz=physics_rate_hz,
+                              motor_model=motor_model, send_battery=send_battery,
+                              reset_physics=start_state, truth_port=truth_port)
+        for spec in faults:  # only grip-no-close / grip-no-open act on the physics
+            backend.faults.add(spec)
+    except (OSError, ValueError, KeyError) as exc:  # FaultSpecError is a ValueError
+        print(f"sparo-sim: cannot start the ArduPilot JSON backend: {exc}", file=sys.stderr)
+        return 2
+
+    stop: list[bool] = []
+    previous = {}
+    if handle_signals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: stop.append(True))
+    hover_pwm = backend.motor_model.pwm_for_thrust_fraction(physics.frame.hover_thrust_fraction)
+    truth = f", truth on udp:127.0.0.1:{truth_port}" if truth_port is not None else ""
+    print(f"sparo-sim: ArduPilot JSON backend listening on udp:{backend.address[0]}:{backend.address[1]} "
+          f"(instance {instance}), fixed step 1/{physics_rate_hz:g} s, hover ~{hover_pwm:.0f} us, "
+          f"origin at the {origin}{truth}", flush=True)
+    try:
+        backend.serve(lambda: bool(stop) or (should_stop is not None and should_stop()))
+    finally:
+        backend.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    st = backend.stats
+    print(f"sparo-sim: JSON backend stopped at t={backend.timestamp_s:.2f} s: {st.frames_stepped} frames, "
+          f"{st.resends_answered} re-sends, {st.drained} drained, {st.resets} resets, "
+          f"{st.sanitized} values sanitised", flush=True)
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The JSON-backend options for ``sparo-sim``'s parser (mission, --truth-port, --payload-kg,
+    --wind, --seed and --fault are ``sparo-sim``'s own and are reused; the rest of its options
+    are about the emulated autopilot and are ignored with --ardupilot-json)."""
+    g = parser.add_argument_group("ArduPilot JSON backend (real ArduCopter SITL over our physics)")
+    g.add_argument("--ardupilot-json", action="store_true",
+                   help="serve `arducopter --model JSON` on udp:127.0.0.1:9002+10*N instead of emulating "
+                        "the autopilot")
+    g.add_argument("--instance", type=int, default=0, metavar="N", help="ArduPilot's -I N (default 0)")
+    g.add_argument("--physics-rate", type=float, default=DEFAULT_PHYSICS_RATE_HZ, metavar="HZ",
+                   help=f"fixed physics step 1/HZ per frame (default {DEFAULT_PHYSICS_RATE_HZ:g})")
+    g.add_argument("--start-perched", metavar="TARGET", help="start hanging from this mission target")
+    g.add_argument("--ground-origin", action="store_true",
+                   help="ground at z = 0 as in the emulated simulator (default: the origin is where the "
+                        "vehicle rests, ArduCopter's EKF origin, so mission points match its local frame)")
+    g.add_argument("--no-battery", action="store_true",
+                   help="do not send our battery model (SITL then simulates SIM_BATT_VOLTAGE)")
+
+
+def main_from_args(args: argparse.Namespace) -> int:
+    try:
+        wind = _parse_wind(getattr(args, "wind", None) or "0,0,0")
+        if args.instance < 0:
+            raise ValueError("--instance must be >= 0")
+    except ValueError as exc:
+        print(f"sparo-sim: {exc}", file=sys.stderr)
+        return 2
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    return run_json_backend(getattr(args, "mission", None), instance=args.instance,
+                            physics_rate_hz=args.physics_rate, truth_port=getattr(args, "truth_port", None),
+                            payload_kg=getattr(args, "payload_kg", 0.0) or 0.0, wind_ned_m_s=wind,
+                            seed=getattr(args, "seed", 0) or 0, start_perched=args.start_perched,
+                            origin="ground" if args.ground_origin else "vehicle",
+                            send_battery=not args.no_battery, faults=getattr(args, "fault", None) or ())
+
+
+def _parse_wind(text: str) -> tuple[float, float, float]:
+    parts = [float(v) for v in str(text).split(",")]
+    if len(parts) != 3:
+        raise ValueError("wind needs three values N,E,D")
+    return (parts[0], parts[1], parts[2])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Stand-alone parser (``python -m sparo_sim.json_backend``): the same options as
+    ``sparo-sim MISSION --ardupilot-json``."""
+    p = argparse.ArgumentParser(prog="python -m sparo_sim.json_backend",
+                                description="ArduPilot JSON SITL physics backend (SPARO quadrotor + gripper).")
+    p.add_argument("mission", nargs="?", help="mission YAML (ENU); omitted: an empty world")
+    p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
+    p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
+    p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
+    p.add_argument("--seed", type=int, default=0, metavar="N")
+    add_arguments(p)
+    return p
+
+
+def main(argv=None) -> int:
+    return main_from_args(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
