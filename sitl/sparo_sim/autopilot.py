@@ -250,8 +250,9 @@ class Autopilot:
         self.landed_idle_s = 0.0
         self.land_detector.reset()
         if self.ekf_ready:
-            # ArduCopter re-sets an unlocked home at arming; we keep its altitude at the ground
-            # level of the origin, so "takeoff to 2 m" means 2 m above the ground.
+            # ArduCopter re-sets an unlocked home at arming; we keep its altitude at the origin's,
+            # where the centre of mass rested at boot (ArduCopter's EKF origin; the ground is
+            # rest_height_m below), so "takeoff to 2 m" means 2 m above where the vehicle stood.
             self.home_ned_m = (float(self.state.pos_ned_m[0]), float(self.state.pos_ned_m[1]), self.home_ned_m[2])
             self.send_message_id(S.MAVLINK_MSG_ID_HOME_POSITION)
         self.send_text(S.MAV_SEVERITY_INFO, "Arming motors")

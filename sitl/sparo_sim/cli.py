@@ -77,7 +77,8 @@ def main(argv=None) -> int:
     config = SimConfig(mission=args.mission, mavlink=(direction, address), truth_port=args.truth_port,
                        payload_kg=args.payload_kg, wind_ned_m_s=wind, faults=args.fault,
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
-                       stream_default=args.stream_default)
+                       stream_default=args.stream_default,
+                       origin="ground" if args.ground_origin else "vehicle")
     try:
         sim = Simulator(config)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:

@@ -462,18 +462,13 @@ class JsonBackend:
         return format_reply(self.timestamp_s, gyro, accel, pos, vel, quat, wind, battery)
 
     def _sample(self):
-        """(gyro, specific force, position, velocity, quaternion) of the physics, as tuples.
-
-        ``Physics.state`` builds six NumPy arrays per call (~18 us, a sixth of a frame); without
-        sensor noise the same numbers are in the rigid body's float tuples, so read those.
-        Workaround until the physics offers a cheap tuple snapshot; a test checks both agree."""
+        """(gyro, specific force, position, velocity, quaternion) of the physics, as float tuples:
+        :meth:`sparo_sim.physics.Physics.imu_sample` (``Physics.state`` builds six NumPy arrays per
+        call, ~18 us, a sixth of a frame). A physics without it is read through ``state``."""
         ph = self.physics
-        noise = getattr(ph, "noise", None)
-        body = getattr(ph, "body", None)
-        sf = getattr(ph, "_specific_force_frd", None)
-        if (body is not None and sf is not None and noise is not None
-                and noise.gyro_std_rad_s == 0.0 and noise.accel_std_m_s2 == 0.0):
-            return body.omega_frd_rad_s, sf, body.pos_ned_m, body.vel_ned_m_s, body.quat_wxyz
+        imu_sample = getattr(ph, "imu_sample", None)
+        if imu_sample is not None:
+            return imu_sample()[1:]
         s = ph.state  # NumPy arrays: Python floats for %r (NumPy 2 prints "np.float64(...)")
         return (tuple(map(float, s.omega_frd_rad_s)), tuple(map(float, s.specific_force_frd_m_s2)),
                 tuple(map(float, s.pos_ned_m)), tuple(map(float, s.vel_ned_m_s)), tuple(map(float, s.quat_wxyz)))
@@ -542,10 +537,11 @@ def _event_dict(e) -> dict:
 
 # --------------------------------------------------------------------------------- entry points
 def rest_height_m(frame) -> float:
-    """Height of the centre of mass above the ground when the vehicle stands on its feet [m]."""
-    feet_depth_m = max(foot[2] for foot in frame.feet_frd_m)
-    static_m = frame.total_mass_kg * GRAVITY_M_S2 / (len(frame.feet_frd_m) * frame.foot_stiffness_n_per_m)
-    return feet_depth_m - static_m
+    """Height of the centre of mass above the ground when the vehicle stands on its feet [m]
+    (:func:`sparo_sim.physics.rest_height_m`, kept here for callers of the backend)."""
+    from sparo_sim.physics import rest_height_m as _rest_height_m
+
+    return _rest_height_m(frame)
 
 
 def build_physics(mission_path=None, *, payload_kg: float = 0.0,
@@ -557,31 +553,30 @@ def build_physics(mission_path=None, *, payload_kg: float = 0.0,
     at start, because that is ArduCopter's EKF origin and home (set from where it boots): the ground
     plane is moved ``rest_height_m`` (~0.117 m) below the origin, so a mission point means the same
     place in ArduPilot's LOCAL_POSITION_NED, in our truth and in the world (targets stay put).
-    ``origin="ground"``: the ground at z = 0 as in our emulated simulator; ArduPilot's local frame
-    is then ~0.117 m above the world's (every target appears that much lower to the flight code)."""
-    from dataclasses import replace
-
+    The emulated simulator (``SimConfig.origin``) uses the same frame by default.
+    ``origin="ground"``: the ground at z = 0; ArduPilot's local frame is then ~0.117 m above the
+    world's (every target appears that much lower to the flight code)."""
     from sparo_sim.physics import Physics, WindParams
 
-    physics = Physics.from_mission(mission_path or {}, payload_kg=payload_kg,
-                                   wind=WindParams(constant_ned_m_s=tuple(wind_ned_m_s)), seed=seed)
     if origin == "vehicle":
-        physics.world = replace(physics.world, ground_z_ned_m=physics.world.ground_z_ned_m
-                                + rest_height_m(physics.frame))
-    elif origin != "ground":
+        make = Physics.from_mission_origin_at_rest
+    elif origin == "ground":
+        make = Physics.from_mission
+    else:
         raise ValueError(f"origin must be 'vehicle' or 'ground', not {origin!r}")
+    physics = make(mission_path or {}, payload_kg=payload_kg,
+                   wind=WindParams(constant_ned_m_s=tuple(wind_ned_m_s)), seed=seed)
     if start_perched:
         physics.world.target(start_perched)  # KeyError now rather than at a SITL restart
 
     def start_state(ph) -> None:
         # As the emulated simulator: at rest on the ground at the origin, whatever start_m says.
-        # A restarted SITL is a new flight: fresh battery, no old collision events either.
+        # A restarted SITL is a new flight: reset() also gives a fresh battery and no old
+        # collision events.
         if start_perched:
             ph.place_perched(start_perched)
         else:
             ph.reset((0.0, 0.0, 0.0), 0.0)
-        ph.battery.reset()
-        ph.events.clear()
 
     start_state(physics)
     return physics, start_state
@@ -643,8 +638,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help=f"fixed physics step 1/HZ per frame (default {DEFAULT_PHYSICS_RATE_HZ:g})")
     g.add_argument("--start-perched", metavar="TARGET", help="start hanging from this mission target")
     g.add_argument("--ground-origin", action="store_true",
-                   help="ground at z = 0 as in the emulated simulator (default: the origin is where the "
-                        "vehicle rests, ArduCopter's EKF origin, so mission points match its local frame)")
+                   help="ground at z = 0, the mission origin on the ground (default, for both the emulated "
+                        "autopilot and --ardupilot-json: the origin is where the vehicle's centre of mass "
+                        "rests, ArduCopter's EKF origin, the ground 0.117 m below)")
     g.add_argument("--no-battery", action="store_true",
                    help="do not send our battery model (SITL then simulates SIM_BATT_VOLTAGE)")
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sparo_sim.controller import ControlTarget
-from sparo_sim.rigid_body import quat_from_euler, quat_to_euler, wrap_pi
+from sparo_sim.controller import ControlTarget, sqrt_controller
+from sparo_sim.rigid_body import GRAVITY_M_S2, quat_from_euler, quat_to_euler, wrap_pi
 
 Vec3 = tuple[float, float, float]
 
@@ -39,6 +39,7 @@ MODE_NUMBERS = {name: number for number, name in MODE_NAMES.items()}
 
 BRAKE_DECEL_M_S2 = 7.5  # ArduCopter BRAKE_MODE_DECEL_RATE 750 cm/s/s
 TAKEOFF_REACHED_M = 0.1
+GUIDED_JERK_XY_M_S3 = 5.0  # PSC_JERK_XY: jerk limit of ArduCopter's horizontal velocity shaping
 
 
 def yaw_of(quat_wxyz) -> float:
@@ -186,16 +187,27 @@ class LoiterMode(Mode):
         if self.hold_pos is None:
             # Braking: velocity control only (the position target follows the vehicle, as
             # ArduCopter's stop_pos_NE_stabilisation), so an overshoot is not pulled back.
-            dv = (self.decel_m_s2 or self.ap.params["WP_ACC"]) * dt_s
+            # no faster than the lean-angle limit lets the vehicle decelerate (ArduCopter limits its
+            # acceleration target to ANGLE_MAX too): a ramp the vehicle cannot follow ends while
+            # the vehicle is still moving, and the rest is a slow velocity-loop tail
+            lean_accel_m_s2 = GRAVITY_M_S2 * math.tan(math.radians(self.ap.params["ANGLE_MAX"] / 100.0))
+            decel = min(self.decel_m_s2 or self.ap.params["WP_ACC"], lean_accel_m_s2)
+            dv = decel * dt_s
             speed = math.hypot(*self.vel_ref)
             scale = max(0.0, speed - dv) / speed if speed > 0 else 0.0
-            self.vel_ref = [self.vel_ref[0] * scale, self.vel_ref[1] * scale]
+            new_ref = [self.vel_ref[0] * scale, self.vel_ref[1] * scale]
+            # The ramp's deceleration is fed forward (ArduCopter's pos controller adds the shaped
+            # acceleration, _accel_desired): without it the velocity PID only reacts once a
+            # velocity error has built up, and the vehicle lags the ramp by ~0.5 s.
+            accel_ff = ((new_ref[0] - self.vel_ref[0]) / dt_s, (new_ref[1] - self.vel_ref[1]) / dt_s, 0.0) \
+                if dt_s > 0.0 else (0.0, 0.0, 0.0)
+            self.vel_ref = new_ref
             if speed == 0.0 and math.hypot(s.vel_ned_m_s[0], s.vel_ned_m_s[1]) < 0.2:
                 self.hold_pos = (float(s.pos_ned_m[0]), float(s.pos_ned_m[1]), self.hold_down_m)
             else:
                 return ControlTarget(pos_ned_m=(float(s.pos_ned_m[0]), float(s.pos_ned_m[1]), self.hold_down_m),
                                      vel_ned_m_s=(self.vel_ref[0], self.vel_ref[1], 0.0),
-                                     accel_ned_m_s2=(0.0, 0.0, 0.0), yaw_rad=self.yaw_rad)
+                                     accel_ned_m_s2=accel_ff, yaw_rad=self.yaw_rad)
         return self.hold_target(self.hold_pos, self.yaw_rad)
 
 
@@ -326,7 +338,15 @@ class GuidedMode(Mode):
         self.update_time_s = self.ap.now_s
 
     def start_velaccel(self, vel: Vec3, accel: Vec3, yaw_rad=None, yaw_rate_rad_s=None) -> None:
-        self._start(self.VELACCEL)
+        if getattr(self, "submode", None) != self.VELACCEL:
+            self._start(self.VELACCEL)
+            # The commanded velocity is shaped from the vehicle's own (ArduCopter's
+            # init_NE_controller + input_vel_accel_NE): the target starts where the vehicle is.
+            s = self.ap.state
+            self.ref_pos = [float(v) for v in s.pos_ned_m]
+            self.shaped_vel = [float(s.vel_ned_m_s[0]), float(s.vel_ned_m_s[1])]
+            self.shaped_accel = [0.0, 0.0]
+        self.update_time_s = self.ap.now_s
         self.vel_target, self.accel_target = list(vel), list(accel)
         self._set_yaw(yaw_rad, yaw_rate_rad_s)
 
@@ -393,13 +413,47 @@ class GuidedMode(Mode):
         if self.submode == self.POS:
             pos, vel = self.ref.step_towards(self.goal, dt_s, **self.wp_limits())
             return self._target(pos, vel, (0.0, 0.0, 0.0), dt_s)
+        if self.submode == self.VELACCEL:
+            return self._run_velaccel(dt_s)
         # Propagate the target along its own kinematics between messages, as ArduCopter's
-        # input_pos_vel_accel / input_vel_accel do with the targets they are given.
+        # input_pos_vel_accel does with the targets it is given.
         vel = self.ref_vel if self.submode == self.ACCEL else self.vel_target
         for i in range(3):
             self.ref_pos[i] += vel[i] * dt_s + 0.5 * self.accel_target[i] * dt_s * dt_s
             vel[i] += self.accel_target[i] * dt_s
         return self._target(tuple(self.ref_pos), tuple(vel), tuple(self.accel_target), dt_s)
+
+    def _run_velaccel(self, dt_s: float) -> ControlTarget:
+        """VelAccel: the horizontal velocity target is approached at WP_ACC (ArduCopter's
+        input_vel_accel_NE shapes it with the guided acceleration limit) and the position target
+        moves with the *shaped* velocity, the shaped acceleration fed forward. Propagating the
+        position with the raw velocity step instead let a position error build up while the
+        vehicle accelerated, and catching up overshot a 3 m/s target by ~40 %."""
+        vt, at, sv, sa = self.vel_target, self.accel_target, self.shaped_vel, self.shaped_accel
+        for i in range(3):
+            vt[i] += at[i] * dt_s
+        # shape_vel_accel_xy: sqrt controller on the velocity error (P = jerk/accel), the
+        # correction limited to WP_ACC, plus the commanded acceleration; then jerk-limited
+        a_max, jerk = self.ap.params["WP_ACC"], GUIDED_JERK_XY_M_S3
+        dx, dy = vt[0] - sv[0], vt[1] - sv[1]
+        d = math.hypot(dx, dy)
+        want = [at[0], at[1]]
+        if d > 0.0:
+            corr = min(a_max, sqrt_controller(d, jerk / a_max, jerk, dt_s))
+            want[0] += dx / d * corr
+            want[1] += dy / d * corr
+        ex, ey = want[0] - sa[0], want[1] - sa[1]
+        e = math.hypot(ex, ey)
+        k = min(1.0, jerk * dt_s / e) if e > 0.0 else 0.0
+        sa[0] += ex * k
+        sa[1] += ey * k
+        sv[0] += sa[0] * dt_s
+        sv[1] += sa[1] * dt_s
+        accel = (sa[0], sa[1], at[2])
+        vel = (sv[0], sv[1], vt[2])
+        for i in range(3):
+            self.ref_pos[i] += vel[i] * dt_s
+        return self._target(tuple(self.ref_pos), vel, accel, dt_s)
 
     def _target(self, pos, vel, accel, dt_s) -> ControlTarget:
         if self.yaw_rate_rad_s:

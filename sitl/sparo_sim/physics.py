@@ -109,6 +109,14 @@ class PhysicsState:
     on_ground: bool
 
 
+def rest_height_m(frame: QuadFrame) -> float:
+    """Height of the centre of mass above the ground when the vehicle stands on its feet [m]
+    (feet depth minus their static compression; ~0.117 m for the 2.3 kg vehicle)."""
+    feet_depth_m = max(foot[2] for foot in frame.feet_frd_m)
+    static_m = frame.total_mass_kg * GRAVITY_M_S2 / (len(frame.feet_frd_m) * frame.foot_stiffness_n_per_m)
+    return feet_depth_m - static_m
+
+
 def _ro(values) -> np.ndarray:
     a = np.array(values, dtype=float)
     a.flags.writeable = False
@@ -141,14 +149,31 @@ class Physics:
         self.reset(self.world.start_ned_m, 0.0)
 
     @classmethod
-    def from_mission(cls, mission, payload_kg: float = 0.0, **kwargs) -> "Physics":
-        """World from a mission file (path or mapping); ``vehicle.mass_kg`` sets the frame mass."""
-        world = World.from_mission(mission)
+    def from_mission(cls, mission, payload_kg: float = 0.0, ground_z_ned_m: float = 0.0, **kwargs) -> "Physics":
+        """World from a mission file (path or mapping); ``vehicle.mass_kg`` sets the frame mass.
+        ``ground_z_ned_m``: where the ground plane is in the mission frame (see
+        :meth:`World.from_mission`; :meth:`from_mission_origin_at_rest` puts it below the resting
+        vehicle)."""
+        world = World.from_mission(mission, ground_z_ned_m=ground_z_ned_m)
         if "frame" not in kwargs:
-            mass = world.vehicle_mass_kg if world.vehicle_mass_kg is not None else QuadFrame().mass_kg
-            kwargs["frame"] = QuadFrame(mass_kg=mass, payload_kg=payload_kg,
-                                        gripper_tip_frd_m=world.gripper_tip_frd_m)
+            kwargs["frame"] = cls.frame_for(world, payload_kg)
         return cls(world=world, **kwargs)
+
+    @classmethod
+    def from_mission_origin_at_rest(cls, mission, payload_kg: float = 0.0, **kwargs) -> "Physics":
+        """As :meth:`from_mission`, with the mission origin where the vehicle's centre of mass rests
+        on its feet (ArduCopter's EKF origin and home: where it boots) and the ground
+        :func:`rest_height_m` (~0.117 m) below it. Targets stay where the mission file puts them."""
+        doc = World.read_mission(mission)
+        if "frame" not in kwargs:
+            kwargs["frame"] = cls.frame_for(World.from_mission(doc), payload_kg)
+        return cls.from_mission(doc, payload_kg, ground_z_ned_m=rest_height_m(kwargs["frame"]), **kwargs)
+
+    @staticmethod
+    def frame_for(world: World, payload_kg: float = 0.0) -> QuadFrame:
+        """The mission's quadrotor: ``vehicle.mass_kg`` (or the default) plus payload, its gripper tip."""
+        mass = world.vehicle_mass_kg if world.vehicle_mass_kg is not None else QuadFrame().mass_kg
+        return QuadFrame(mass_kg=mass, payload_kg=payload_kg, gripper_tip_frd_m=world.gripper_tip_frd_m)
 
     # -- setup -------------------------------------------------------------------------------
     @staticmethod
@@ -169,10 +194,16 @@ class Physics:
             groups.append((f"rotor{i}", (x, y, z), frame.prop_radius_m, subs))
         return tuple(groups)
 
-    def reset(self, start_pos_ned_m=None, yaw_rad: float = 0.0) -> None:
+    def reset(self, start_pos_ned_m=None, yaw_rad: float = 0.0, *, new_flight: bool = True) -> None:
         """Put the vehicle at rest at ``start_pos_ned_m`` (default: the mission start), level, with
         heading ``yaw_rad``. If that would put the feet below the ground, it is raised so the feet
-        rest on the ground (static deflection included): a start at z = 0 means "on the ground"."""
+        rest on the ground (static deflection included): a start at z = 0 means "on the ground"
+        when the ground is at z = 0.
+
+        ``new_flight`` (default): also a fresh battery (``BatteryParams.initial_remaining_pct``) and
+        no collision events. ``new_flight=False`` moves the vehicle only and keeps both (the
+        behaviour before; :class:`sparo_sim.runner.Simulator` uses it so a physics handed in with a
+        prepared battery keeps it)."""
         f = self.frame
         pos = tuple(float(v) for v in (start_pos_ned_m if start_pos_ned_m is not None else self.world.start_ned_m))
         feet_depth_m = max(foot[2] for foot in f.feet_frd_m)
@@ -195,15 +226,20 @@ class Physics:
         self._anchor: dict | None = None  # perch constraint path (see _attachment)
         self._active_contacts: set[tuple[str, str]] = set()
         self._state_cache: PhysicsState | None = None
+        self._imu_noisy: tuple | None = None  # this step's noisy (gyro, specific force)
         self.attach_force_ned_n: Vec3 = (0.0, 0.0, 0.0)
         self.collisions_this_step: list[CollisionEvent] = []
+        if new_flight:
+            self.battery.reset()
+            self.events.clear()
 
-    def place_perched(self, target_name: str, yaw_rad: float = 0.0) -> None:
+    def place_perched(self, target_name: str, yaw_rad: float = 0.0, *, new_flight: bool = True) -> None:
         """Put the vehicle, level and at rest, hanging from ``target_name`` with the claws closed
-        (the tip in the palm, the target's axis ``radius`` above the tip)."""
+        (the tip in the palm, the target's axis ``radius`` above the tip). ``new_flight`` as in
+        :meth:`reset`."""
         tgt = self.world.target(target_name)
         f = self.frame
-        self.reset(tgt.anchor_ned_m, yaw_rad)
+        self.reset(tgt.anchor_ned_m, yaw_rad, new_flight=new_flight)
         sag_m = f.total_mass_kg * GRAVITY_M_S2 / self.contact.attach_stiffness_n_per_m
         palm = (tgt.anchor_ned_m[0], tgt.anchor_ned_m[1], tgt.anchor_ned_m[2] + tgt.radius_m)
         r = quat_to_rotmat(self.body.quat_wxyz)
@@ -212,6 +248,7 @@ class Physics:
         self.gripper.set_closed_on(target_name, self.time_s)
         self._anchor = self._new_anchor(tgt, palm, self.time_s, seat_time_s=0.0)
         self._state_cache = None
+        self._imu_noisy = None
 
     # -- the step ----------------------------------------------------------------------------
     MAX_SUBSTEP_S = 0.005  # contacts are stiff: longer steps are split (callers may step slower)
@@ -256,6 +293,7 @@ class Physics:
         self.battery.step(dt_s, self.motors.thrust_n)
         self.time_s += dt_s
         self._state_cache = None
+        self._imu_noisy = None
 
     def step_pwm(self, dt_s: float, pwm_us, spin_min: float = 0.15, spin_max: float = 0.95,
                  expo: float = 0.65) -> None:
@@ -634,17 +672,35 @@ class Physics:
         self._specific_force_frd = (0.0, 0.0, -GRAVITY_M_S2)
 
     # -- outputs -----------------------------------------------------------------------------
-    @property
-    def state(self) -> PhysicsState:
-        if self._state_cache is None:
-            b = self.body
-            gyro = b.omega_frd_rad_s
+    def _imu(self) -> tuple:
+        """(gyro FRD, specific force FRD) as the sensors read them: exact, or with this step's
+        noise (drawn once per step, so :attr:`state` and :meth:`imu_sample` agree)."""
+        nz = self.noise
+        if nz.gyro_std_rad_s <= 0.0 and nz.accel_std_m_s2 <= 0.0:
+            return self.body.omega_frd_rad_s, self._specific_force_frd
+        if self._imu_noisy is None:
+            gyro = self.body.omega_frd_rad_s
             sf = self._specific_force_frd
-            nz = self.noise
             if nz.gyro_std_rad_s > 0.0:
                 gyro = tuple(x + self._rng.gauss(0.0, nz.gyro_std_rad_s) for x in gyro)
             if nz.accel_std_m_s2 > 0.0:
                 sf = tuple(x + self._rng.gauss(0.0, nz.accel_std_m_s2) for x in sf)
+            self._imu_noisy = (gyro, sf)
+        return self._imu_noisy
+
+    def imu_sample(self) -> tuple:
+        """``(time_s, gyro_frd, specific_force_frd, pos_ned, vel_ned, quat_wxyz)``: the same numbers
+        as :attr:`state` (sensor noise included if configured), as plain float tuples - no NumPy
+        array per call, for per-frame consumers such as the ArduPilot JSON backend."""
+        b = self.body
+        gyro, sf = self._imu()
+        return (self.time_s, gyro, sf, b.pos_ned_m, b.vel_ned_m_s, b.quat_wxyz)
+
+    @property
+    def state(self) -> PhysicsState:
+        if self._state_cache is None:
+            b = self.body
+            gyro, sf = self._imu()
             self._state_cache = PhysicsState(
                 time_s=self.time_s, pos_ned_m=_ro(b.pos_ned_m), vel_ned_m_s=_ro(b.vel_ned_m_s),
                 quat_wxyz=_ro(b.quat_wxyz), omega_frd_rad_s=_ro(gyro), accel_ned_m_s2=_ro(self._accel_ned),

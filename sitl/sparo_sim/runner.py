@@ -35,6 +35,10 @@ class SimConfig:
     seed: int = 0
     param_names: str = NAMES_4_8
     stream_default: bool = False
+    # "vehicle": the local origin (= home) is where the vehicle's centre of mass rests at boot, as
+    # ArduCopter's EKF origin, the ground rest_height_m (~0.117 m) below it (NED z = +0.117), the
+    # same frame as the ArduPilot JSON backend's. "ground": the ground at z = 0 (before 2026-12-13).
+    origin: str = "vehicle"
 
 
 def controller_params(params: ParamTable):
@@ -58,12 +62,19 @@ class Simulator:
         for spec in config.faults:
             self.faults.add(spec)
         if physics is None:
-            physics = Physics.from_mission(config.mission or {}, payload_kg=config.payload_kg,
-                                           wind=WindParams(constant_ned_m_s=tuple(config.wind_ned_m_s)),
-                                           seed=config.seed)
+            if config.origin == "vehicle":
+                make = Physics.from_mission_origin_at_rest
+            elif config.origin == "ground":
+                make = Physics.from_mission
+            else:
+                raise ValueError(f"origin must be 'vehicle' or 'ground', not {config.origin!r}")
+            physics = make(config.mission or {}, payload_kg=config.payload_kg,
+                           wind=WindParams(constant_ned_m_s=tuple(config.wind_ned_m_s)), seed=config.seed)
         self.physics = physics
-        # The vehicle starts on the ground at the local origin (= home), whatever the mission's start_m.
-        self.physics.reset((0.0, 0.0, 0.0), 0.0)
+        # The vehicle starts standing on its feet at the local origin (= home), whatever the
+        # mission's start_m: with origin "vehicle" its centre of mass is then at z = 0. Only the
+        # vehicle is placed: a physics handed in keeps its battery and collision log.
+        self.physics.reset((0.0, 0.0, 0.0), 0.0, new_flight=False)
         params = ParamTable(config.param_names)
         params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
         self.controller = controller if controller is not None else CopterController(controller_params(params))

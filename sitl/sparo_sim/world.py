@@ -80,7 +80,7 @@ class SphereObstacle:
 
 @dataclass(frozen=True)
 class World:
-    """Targets, obstacles and the ground plane (NED z = 0)."""
+    """Targets, obstacles and the ground plane (NED z = ``ground_z_ned_m``, default 0)."""
 
     name: str = "empty"
     targets: tuple[CylinderTarget, ...] = ()
@@ -96,14 +96,23 @@ class World:
                 return t
         raise KeyError(name)
 
-    @classmethod
-    def from_mission(cls, path_or_dict: str | os.PathLike | Mapping[str, Any]) -> "World":
-        """Read a mission YAML (path) or an already-parsed mapping; unknown keys are ignored."""
+    @staticmethod
+    def read_mission(path_or_dict: str | os.PathLike | Mapping[str, Any]) -> Mapping[str, Any]:
+        """The mission document: a mapping as given, or a YAML file parsed (empty file: {})."""
         if isinstance(path_or_dict, Mapping):
-            doc = path_or_dict
-        else:
-            with open(path_or_dict, "r", encoding="utf-8") as fh:
-                doc = yaml.safe_load(fh) or {}
+            return path_or_dict
+        with open(path_or_dict, "r", encoding="utf-8") as fh:
+            return yaml.safe_load(fh) or {}
+
+    @classmethod
+    def from_mission(cls, path_or_dict: str | os.PathLike | Mapping[str, Any],
+                     ground_z_ned_m: float = 0.0) -> "World":
+        """Read a mission YAML (path) or an already-parsed mapping; unknown keys are ignored.
+
+        ``ground_z_ned_m``: NED z of the ground plane in the mission frame (0: the mission origin is
+        on the ground; > 0: the origin is that far above it, e.g. where the resting vehicle's centre
+        of mass is, ArduCopter's EKF origin). Targets and obstacles stay where the file puts them."""
+        doc = cls.read_mission(path_or_dict)
         targets = []
         for i, t in enumerate(doc.get("targets") or ()):
             targets.append(CylinderTarget(
@@ -128,4 +137,5 @@ class World:
             start_ned_m=enu_to_ned(doc.get("start_m", (0.0, 0.0, 0.0))),
             vehicle_mass_kg=None if mass is None else float(mass),
             gripper_tip_frd_m=flu_to_frd(tip),
+            ground_z_ned_m=float(ground_z_ned_m),
         )

@@ -187,3 +187,77 @@ def test_attitude_quaternion_target_tilts_and_flies_that_way(mission_path):
     st = sim.physics.state
     assert abs(math.degrees(modes.quat_to_euler(tuple(st.quat_wxyz))[1]) + 10.0) < 2.0
     assert st.vel_ned_m_s[0] > 1.0 and abs(st.pos_ned_m[2] + 2.0) < 0.3  # north, altitude held
+
+
+def cruise_north(sim: Simulator, speed_m_s: float, seconds: float) -> float:
+    """GUIDED velocity target north (10 Hz, as a companion sends it); returns the peak speed."""
+    ap = sim.autopilot
+    peak = 0.0
+    for _ in range(int(round(seconds * 10))):
+        ap.mode.start_velaccel((speed_m_s, 0.0, 0.0), (0.0, 0.0, 0.0))
+        for _ in range(40):
+            sim.step()
+            peak = max(peak, sim.physics.state.vel_ned_m_s[0])
+    return peak
+
+
+def test_brake_stopping_distance_from_3_3_m_s(mission_path):
+    """BRAKE from 3.4 m/s in level cruise. The floor is the lean limit: ANGLE_MAX 30 deg gives at
+    most g tan 30 = 5.7 m/s^2, i.e. 1.0 m with an instant tilt; the attitude shaping (input_tc
+    0.15 s) adds ~0.2 s at full speed. The ramp's deceleration is fed forward and limited to what
+    the lean angle allows (before: 2.4 m, the velocity loop lagging a ramp it could not follow,
+    then a slow tail)."""
+    sim = make_sim(mission_path)
+    take_off(sim)
+    cruise_north(sim, 3.4, 5.0)
+    st = sim.physics.state
+    v0, north0 = st.vel_ned_m_s[0], st.pos_ned_m[0]
+    assert 3.3 < v0 < 3.5
+    assert sim.autopilot.set_mode(modes.BRAKE)
+    furthest, stopped_s = north0, None
+    for i in range(int(3.0 * 400)):
+        sim.step()
+        s = sim.physics.state
+        furthest = max(furthest, s.pos_ned_m[0])
+        if stopped_s is None and s.vel_ned_m_s[0] < 0.05:
+            stopped_s = (i + 1) / 400
+    distance_m = furthest - north0
+    floor_m = v0 * v0 / (2.0 * modes.GRAVITY_M_S2 * math.tan(math.radians(30.0)))
+    assert floor_m < distance_m < 1.9, distance_m     # measured 1.77 m (before: 2.41 m)
+    assert stopped_s is not None and stopped_s < 1.1  # measured 0.9 s (before: 1.6 s)
+    assert abs(sim.physics.state.pos_ned_m[0] - furthest) < 0.15 and abs(sim.physics.state.pos_ned_m[2] + 2.0) < 0.3
+
+
+@pytest.mark.parametrize("speed_m_s", [1.0, 3.0])
+def test_velocity_target_is_shaped_and_not_overshot(mission_path, speed_m_s):
+    """A velocity step is approached at WP_ACC with ArduCopter's jerk limit and the position target
+    moves with the shaped velocity (before: a 3 m/s target peaked at 4.2 m/s, +39 %)."""
+    sim = make_sim(mission_path)
+    take_off(sim)
+    peak = cruise_north(sim, speed_m_s, 6.0)
+    assert peak < 1.03 * speed_m_s, peak
+    assert sim.physics.state.vel_ned_m_s[0] == pytest.approx(speed_m_s, abs=0.05)
+
+
+def test_home_and_local_origin_are_where_the_vehicle_rests_at_boot(mission_path):
+    """As ArduCopter's EKF origin and home: the centre of mass rests at the origin, the ground is
+    rest_height_m below it, exactly the JSON backend's frame, so a mission point is the same place
+    for the emulated and the real autopilot and for the application (which subtracts home)."""
+    from sparo_sim.json_backend import build_physics
+    from sparo_sim.physics import rest_height_m
+
+    sim = make_sim(mission_path)
+    sim.run_for(1.0)
+    ph = sim.physics
+    assert ph.world.ground_z_ned_m == pytest.approx(rest_height_m(ph.frame))
+    assert ph.world.ground_z_ned_m == pytest.approx(build_physics(str(mission_path))[0].world.ground_z_ned_m)
+    assert ph.world.target("branch-1").anchor_ned_m == (-3.0, -3.0, -2.5)  # where the mission file says
+    assert math.dist(ph.state.pos_ned_m, (0.0, 0.0, 0.0)) < 0.003 and ph.state.on_ground
+    assert sim.autopilot.home_ned_m == (0.0, 0.0, 0.0)
+    take_off(sim, alt_m=2.0)
+    sim.run_for(2.0)
+    assert sim.physics.state.pos_ned_m[2] == pytest.approx(-2.0, abs=0.1)  # 2 m above home
+    old = Simulator(SimConfig(mission=str(mission_path), mavlink=None, ekf_ready_s=0.0, origin="ground"))
+    old.run_for(1.0)  # --ground-origin: the frame before, the ground at z = 0
+    assert old.physics.world.ground_z_ned_m == 0.0
+    assert old.physics.state.pos_ned_m[2] == pytest.approx(-rest_height_m(old.physics.frame), abs=0.003)

@@ -257,10 +257,10 @@ def test_first_reply_is_parsed_thanks_to_the_leading_newline():
     assert SitlLineBuffer().feed(line.lstrip(b"\n")) is None  # what the leading newline is for
 
 
-@pytest.mark.parametrize("with_noise", [False, True], ids=["tuple-path", "state-path"])
+@pytest.mark.parametrize("with_noise", [False, True], ids=["exact-imu", "noisy-imu"])
 def test_never_nan_even_if_the_physics_produces_it(served, with_noise):
     ph = make_physics()
-    if with_noise:  # sensor noise: the backend reads Physics.state instead of the body's tuples
+    if with_noise:  # sensor noise: Physics.imu_sample adds it (the step's draw) to what it reads
         ph.noise = SensorNoise(gyro_std_rad_s=1e-12, accel_std_m_s2=1e-12)
     s = served(ph)
     s.ap.run(IDLE_PWM, 0.05)
@@ -294,13 +294,19 @@ def test_never_nan_even_if_the_physics_produces_it(served, with_noise):
     assert s.backend.stats.sanitized == 5  # one per sanitised field
 
 
-def test_fast_tuple_path_reports_what_physics_state_says():
+@pytest.mark.parametrize("with_noise", [False, True], ids=["exact-imu", "noisy-imu"])
+def test_fast_tuple_path_reports_what_physics_state_says(with_noise):
+    """The backend formats Physics.imu_sample (float tuples, no NumPy per frame): that must be what
+    Physics.state says, sensor noise included (one draw per step, shared by both)."""
     ph = make_physics((0.0, 0.0, -2.0), hover_motors=True)
+    if with_noise:
+        ph.noise = SensorNoise(gyro_std_rad_s=1e-3, accel_std_m_s2=1e-2)
     with JsonBackend(ph, port=0, physics_rate_hz=RATE_HZ) as backend:
         for _ in range(300):
             backend.step([1600, 1580, 1590, 1595])
         fast = json.loads(backend.reply_line())
         st = ph.state
+        assert (ph.imu_sample()[2] != ph._specific_force_frd) == with_noise
         assert fast["imu"]["gyro"] == pytest.approx(list(st.omega_frd_rad_s), abs=1e-12)
         assert fast["imu"]["accel_body"] == pytest.approx(list(st.specific_force_frd_m_s2), abs=1e-12)
         assert fast["position"] == pytest.approx(list(st.pos_ned_m), abs=1e-12)
@@ -309,8 +315,9 @@ def test_fast_tuple_path_reports_what_physics_state_says():
         # the per-frame fast formatting and the sanitising path write the very same bytes
         b = ph.battery
         assert backend.reply_line() == format_reply(
-            backend.timestamp_s, ph.body.omega_frd_rad_s, st.specific_force_frd_m_s2.tolist(), ph.body.pos_ned_m,
-            ph.body.vel_ned_m_s, ph.body.quat_wxyz, ph.wind_ned_m_s, (b.voltage_v, b.current_a))
+            backend.timestamp_s, st.omega_frd_rad_s.tolist(), st.specific_force_frd_m_s2.tolist(),
+            st.pos_ned_m.tolist(), st.vel_ned_m_s.tolist(), st.quat_wxyz.tolist(), ph.wind_ned_m_s,
+            (b.voltage_v, b.current_a))
 
 
 # ------------------------------------------------------------------------------ frames and signs

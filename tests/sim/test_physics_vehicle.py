@@ -241,3 +241,62 @@ def test_perched_vehicle_swings_around_the_branch_and_settles_hanging_vertically
     assert abs(math.degrees(roll)) < 1.0 and abs(math.degrees(pitch)) < 0.5  # and hangs vertically again
     assert ph.gripper.attached_target == "branch"
     assert abs(ph.state.pos_ned_m[1]) < 0.005                        # centre of mass under the branch
+
+
+# ------------------------------------------------------------------ cheap IMU sample, origin, reset
+@pytest.mark.parametrize("noise", [None, (1e-3, 2e-2)], ids=["exact", "noisy"])
+def test_imu_sample_is_the_state_as_plain_float_tuples(noise):
+    from sparo_sim.physics import SensorNoise
+
+    ph = airborne(-3.0)
+    if noise is not None:
+        ph.noise = SensorNoise(gyro_std_rad_s=noise[0], accel_std_m_s2=noise[1])
+    for _ in range(5):
+        steps(ph, 0.1, [0.40, 0.38, 0.39, 0.41])  # turning and tilting a little: every field moves
+        sample = ph.imu_sample()
+        st = ph.state
+        t, gyro, sf, pos, vel, quat = sample
+        assert t == st.time_s
+        # the very same numbers as the state (with noise: the same draw, once per step)
+        assert list(gyro) == list(st.omega_frd_rad_s) and list(sf) == list(st.specific_force_frd_m_s2)
+        assert list(pos) == list(st.pos_ned_m) and list(vel) == list(st.vel_ned_m_s)
+        assert list(quat) == list(st.quat_wxyz)
+        assert ph.imu_sample() == sample  # no new draw until the next step
+        for field, n in zip((gyro, sf, pos, vel, quat), (3, 3, 3, 3, 4)):
+            assert type(field) is tuple and len(field) == n and all(type(x) is float for x in field)
+    if noise is not None:  # the noise is there (and only on the IMU fields)
+        exact_sf = ph._specific_force_frd
+        assert sf != exact_sf and max(abs(a - b) for a, b in zip(sf, exact_sf)) < 0.2
+        assert pos == ph.body.pos_ned_m
+
+
+def test_ground_z_argument_puts_the_ground_below_the_mission_origin():
+    from sparo_sim.physics import rest_height_m
+
+    assert World.from_mission(CABLE_MISSION).ground_z_ned_m == 0.0
+    assert World.from_mission(CABLE_MISSION, ground_z_ned_m=0.25).ground_z_ned_m == 0.25
+    ph = Physics.from_mission(CABLE_MISSION, ground_z_ned_m=0.25)
+    assert ph.world.ground_z_ned_m == 0.25
+    assert ph.world.target("cable").anchor_ned_m == (0.0, 0.0, -3.0)  # targets stay put
+    at_rest = Physics.from_mission_origin_at_rest(CABLE_MISSION)
+    h = rest_height_m(at_rest.frame)
+    assert 0.11 < h < 0.12 and at_rest.world.ground_z_ned_m == pytest.approx(h)
+    at_rest.reset((0.0, 0.0, 0.0), 0.0)
+    steps(at_rest, 1.0, [0.0] * 4)
+    assert abs(at_rest.state.pos_ned_m[2]) < 0.002 and at_rest.state.on_ground  # resting at the origin
+    heavy = Physics.from_mission_origin_at_rest(CABLE_MISSION, payload_kg=1.0)
+    assert heavy.world.ground_z_ned_m == pytest.approx(rest_height_m(heavy.frame))
+    assert heavy.world.ground_z_ned_m < h  # the heavier vehicle compresses its feet more
+
+
+def test_reset_is_a_new_flight_fresh_battery_and_no_collisions():
+    ph = Physics(world=World.from_mission(CABLE_MISSION))
+    ph.reset((0.0, 0.0, -0.5), 0.0)
+    ph.body.quat_wxyz = (math.cos(0.5), math.sin(0.5), 0.0, 0.0)  # rolled: a rotor hits the ground
+    steps(ph, 1.0, [0.6] * 4)
+    assert ph.events and ph.battery.consumed_mah > 1.0
+    ph.reset((0.0, 0.0, -1.0), 0.0, new_flight=False)  # the old behaviour, on request
+    assert ph.events and ph.battery.consumed_mah > 1.0
+    ph.reset()
+    assert ph.events == [] and ph.battery.consumed_mah == 0.0
+    assert ph.battery.voltage_v == pytest.approx(16.8) and ph.battery.remaining_pct == 100.0
