@@ -101,6 +101,18 @@ def cmd_status(args: argparse.Namespace) -> int:
     return asyncio.run(app.print_status())
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from sparo_mission.report import report_command
+
+    return report_command(args.log, args.out)
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from sparo_mission.execution.graph import main_graph
+
+    return main_graph(args.out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sparo-mission", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -134,6 +146,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("status", help="print the running mission's state once")
     p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("report", help="turn a flight log into a PNG + HTML report (Figs. 11/12 style)")
+    p.add_argument("log", metavar="LOG", help="flight.jsonl or the log directory")
+    p.add_argument("--out", metavar="DIR", help="where to write report.png / report.html (default: beside the log)")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("graph", help="export the mission state machine (mermaid; .dot/.png/.svg with graphviz)")
+    p.add_argument("--out", metavar="FILE", help="output file (default: print mermaid on stdout)")
+    p.set_defaults(func=cmd_graph)
     return parser
 
 

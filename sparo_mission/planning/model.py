@@ -81,7 +81,7 @@ def x_dot(x, u, mass_kg: float):
     return ca.vertcat(v, q_dot, a, w_dot, a_dot)
 
 
-def rk4_step(x, u, h_s, mass_kg: float, substeps: int = 1):
+def rk4_step(x, u, h_s, mass_kg: float, substeps: int = 1, normalize: bool = True):
     """`substeps` RK4 steps of length h_s/substeps with u held, then q re-normalised (projection)."""
     dt = h_s / substeps
     for _ in range(substeps):
@@ -90,18 +90,68 @@ def rk4_step(x, u, h_s, mass_kg: float, substeps: int = 1):
         k3 = x_dot(x + dt / 2 * k2, u, mass_kg)
         k4 = x_dot(x + dt * k3, u, mass_kg)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        q = x[Q] / ca.sqrt(ca.sumsqr(x[Q]))
-        x = ca.vertcat(x[0:3], q, x[7:16])
+        if normalize:
+            q = x[Q] / ca.sqrt(ca.sumsqr(x[Q]))
+            x = ca.vertcat(x[0:3], q, x[7:16])
     return x
 
 
-def make_functions(mass_kg: float, r_tip_m, substeps: int = 1) -> dict[str, ca.Function]:
+def rk4_step_reduced(x, u, h_s, mass_kg: float, substeps: int = 1):
+    """The same model, integrated on its minimal ODE (default in the NLP; ~3x cheaper Hessian).
+
+    Within an interval the controls are held, so body rate and thrust are affine in time and exact:
+        w(tau) = w_k + w_dot tau,    f(tau) = f_k + f_dot tau   (f_k = thrust of x_k, eq. (4) projection).
+    RK4 is applied to the remaining ODE y = (p, v, q):
+        p_dot = v,  v_dot = f(tau)/m R(q) e3 - g e3  (eq. 4),  q_dot = 1/2 q (x) [0, w(tau)],
+    then q is re-normalised and the acceleration state is the output of eq. (4) at the new node,
+        a_{k+1} = f_{k+1}/m R(q_{k+1}) e3 - g e3,
+    so (4) holds exactly at every node and every 100 Hz sample, not only up to integration error.
+    """
+    g_e3 = GRAVITY_M_S2 * E3
+    dt = h_s / substeps
+    p, q, v, w = x[P], x[Q], x[V], x[W]
+    f_n = thrust_n(x, mass_kg)
+    f_dot, w_dot = u[0], u[1:4]
+
+    def q_dot(qq, tau):
+        return 0.5 * quat_mul(qq, ca.vertcat(0.0, w + w_dot * tau))
+
+    def acc(qq, tau):
+        return (f_n + f_dot * tau) / mass_kg * body_z_axis(qq) - g_e3
+
+    t0 = 0.0
+    for _ in range(substeps):
+        k1p, k1v, k1q = v, acc(q, t0), q_dot(q, t0)
+        q2 = q + dt / 2 * k1q
+        k2p, k2v, k2q = v + dt / 2 * k1v, acc(q2, t0 + dt / 2), q_dot(q2, t0 + dt / 2)
+        q3 = q + dt / 2 * k2q
+        k3p, k3v, k3q = v + dt / 2 * k2v, acc(q3, t0 + dt / 2), q_dot(q3, t0 + dt / 2)
+        q4 = q + dt * k3q
+        k4p, k4v, k4q = v + dt * k3v, acc(q4, t0 + dt), q_dot(q4, t0 + dt)
+        p = p + dt / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
+        v = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        q = q + dt / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+        q = q / ca.sqrt(ca.sumsqr(q))
+        t0 = t0 + dt
+    w_next = w + w_dot * h_s
+    a_next = (f_n + f_dot * h_s) / mass_kg * body_z_axis(q) - g_e3
+    return ca.vertcat(p, q, v, w_next, a_next)
+
+
+def make_functions(mass_kg: float, r_tip_m, substeps: int = 1, normalize: bool = True,
+                   integrator: str = "rk4_reduced") -> dict[str, ca.Function]:
     """SX Functions used by the OCP and the 100 Hz sampler."""
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", NU)
     h = ca.SX.sym("h_s")
+    if integrator == "rk4_reduced":
+        x_next = rk4_step_reduced(x, u, h, mass_kg, substeps)
+    elif integrator == "rk4_full":
+        x_next = rk4_step(x, u, h, mass_kg, substeps, normalize)
+    else:
+        raise ValueError(f"unknown integrator {integrator!r}")
     return {
-        "step": ca.Function("step", [x, u, h], [rk4_step(x, u, h, mass_kg, substeps)], ["x", "u", "h_s"], ["x_next"]),
+        "step": ca.Function("step", [x, u, h], [x_next], ["x", "u", "h_s"], ["x_next"]),
         "thrust": ca.Function("thrust", [x], [thrust_n(x, mass_kg)], ["x"], ["thrust_n"]),
         "tip": ca.Function("tip", [x], [tip_m(x, r_tip_m)], ["x"], ["tip_m"]),
     }
