@@ -33,6 +33,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from mavsdk import Configuration, LogLevel, Mavsdk, log_subscribe
 from mavsdk.asyncio import System
@@ -43,6 +44,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, Mav
 from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 
 from sparo_mission import frames
+from sparo_mission.log import tlog
 from sparo_mission.mission.config import Mission, SafetySettings, VehicleLimits
 from sparo_mission.types import (
     PositionTarget,
@@ -171,6 +173,7 @@ class MavsdkLink:
         mode_confirm_timeout_s: float = 3.0,
         on_status: Callable[[str], None] | None = _print_status,
         clock: Callable[[], float] = time.monotonic,
+        tlog_path: str | Path | None = None,   # record the whole link as a .tlog (MAVProxy/QGC format)
     ) -> None:
         self.limits = limits
         self.safety = safety
@@ -186,6 +189,8 @@ class MavsdkLink:
         self.mode_confirm_timeout_s = mode_confirm_timeout_s
         self._on_status = on_status
         self._clock = clock
+        self._tlog_path = tlog_path
+        self._recorder: tlog.LinkRecorder | None = None
 
         # Limits checked by send(): 20 % over the planner's limits for v and a, exact for rates.
         self._v_max_m_s = limits.max_speed_m_s * 1.2
@@ -234,6 +239,7 @@ class MavsdkLink:
         self._mode_listeners: list[Callable[[str, str, bool], None]] = []
         self.stream_request_failures: dict[str, str] = {}
         self.reconnects = 0
+        self.tlog_stats: tlog.RecorderStats | None = None   # packets recorded, set by close()
 
         # Parameters read in preflight (name -> value), and which names the vehicle has.
         self.params: dict[str, float] = {}
@@ -274,8 +280,17 @@ class MavsdkLink:
         config = Configuration.create_manual(self.sysid, self.compid, True)
         self._mavsdk = Mavsdk(config)
         self._status(f"connecting to {url} as sysid {self.sysid} compid {self.compid}")
+        mavsdk_url = url
+        if self._tlog_path is not None:
+            # MAVSDK talks to a local relay that writes every packet both ways (tlog.py says why).
+            try:
+                mavsdk_url, self._recorder = tlog.open_recorded_link(url, self._tlog_path)
+            except OSError as exc:
+                raise VehicleError(f"cannot open connection {url!r} for recording: {exc}") from exc
+            if self._recorder is None:
+                self._status(f"no MAVLink capture for {url} (this URL form cannot be relayed)")
         try:
-            await self._loop.run_in_executor(None, self._mavsdk.add_any_connection_with_handle, url)
+            await self._loop.run_in_executor(None, self._mavsdk.add_any_connection_with_handle, mavsdk_url)
         except MavsdkConnectionError as exc:  # e.g. CONNECTION_URL_INVALID, port in use
             raise VehicleError(f"cannot open connection {url!r}: {exc}") from exc
 
@@ -412,6 +427,10 @@ class MavsdkLink:
             mavsdk, self._mavsdk = self._mavsdk, None
             # destroy() joins MAVSDK's threads: keep the loop free meanwhile.
             await asyncio.get_running_loop().run_in_executor(None, mavsdk.destroy)
+        if self._recorder is not None:
+            recorder, self._recorder = self._recorder, None
+            await asyncio.get_running_loop().run_in_executor(None, recorder.close)
+            self.tlog_stats = recorder.stats
         self._connected = False
 
     # =============================================================================================

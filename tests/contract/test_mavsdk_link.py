@@ -426,3 +426,29 @@ async def test_malformed_url_is_a_clear_error():
     link = MavsdkLink(LIMITS, SAFETY, geofence_m=FENCE, on_status=None)
     with pytest.raises(VehicleError, match="cannot open connection 'udpin://:14540'"):
         await link.connect("udpin://:14540", 1.0)
+
+
+async def test_link_records_a_tlog_readable_by_pymavlink(tmp_path):
+    """`tlog_path` relays the link through the recorder: the capture holds both directions."""
+    from pymavlink import mavutil
+
+    from sparo_mission.mission import load
+    from sparo_mission.vehicle.mavsdk_link import MavsdkLink
+    from sparo_sim.truth import SimProcess
+
+    path = tmp_path / "flight.tlog"
+    with SimProcess(ekf_ready_s=0.5) as sim:
+        link = MavsdkLink.for_mission(load(), tlog_path=path, on_status=None)
+        await link.connect(sim.mavsdk_url, timeout_s=15)
+        try:
+            await asyncio.sleep(2.0)
+        finally:
+            await link.close()
+    assert link.tlog_stats.from_vehicle > 10 and link.tlog_stats.to_vehicle > 0
+    conn = mavutil.mavlink_connection(str(path))
+    seen = set()
+    while (msg := conn.recv_match()) is not None:
+        seen.add((msg.get_type(), msg.get_srcComponent()))
+    assert ("HEARTBEAT", 1) in seen                    # the autopilot (compid 1) ...
+    assert ("LOCAL_POSITION_NED", 1) in seen           # ... streaming what the link asked for
+    assert ("HEARTBEAT", link.compid) in seen          # and our own side of the link
