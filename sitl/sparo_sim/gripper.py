@@ -34,7 +34,9 @@ the torque falls back along the same line to 0 at zero winding. The cable wraps 
 so the winding angle is signed and the torque opposes ``|winding|``. Over the second half of the
 winding the cable starts to pull the inward-curved claws open and the vehicle comes down by up to
 ``release_drop_m`` (3 cm; paper IV-B "descends slightly during opening"); after the snap the open claws
-slide off the target within ``release_time_s`` and the vehicle is free ("released").
+let go of the target within ``release_time_s`` and the vehicle is no longer attached ("released"); the
+open claws still flank the target sideways while they straddle it (physics keeps the target between
+them) and slide off it along body z.
 
 The winding changes only while the claw holder is held still by a target: while CLOSED, and after
 opening while the open claws still straddle the target (tip within ``engaged_distance_m`` of the

@@ -16,7 +16,12 @@ Perching: once the claws are closed the tip is held (stiff spring-damper) at the
 radius from the target's axis; the claw holder can swing around the target but not pivot on it, and
 sits on a free bearing about body z, so the attachment transmits force but no yaw torque - yaw couples
 only through the gripper's winding cable (:mod:`sparo_sim.gripper`). A perched vehicle with idle motors
-hangs vertically below its cable or branch.
+hangs vertically below its cable or branch. After the snap the claws release the target (no point
+constraint), but while the open claws still straddle it (the gripper's ``holder_held``) the target lies
+between them: the tip cannot slide across the target by more than ``capture_half_width_m``, so a vehicle
+pressing its open gripper up against a round branch stays in place and can unwind (before, only the
+convex gripper envelope touched the branch, the vehicle slid off it sideways within seconds and a rotor
+jammed against the branch, which stalled the yaw).
 
 Step size: 400 Hz (our autopilot) and 1200 Hz (ArduPilot JSON SITL) are tested; contacts stay stable
 down to 100 Hz.
@@ -521,9 +526,13 @@ class Physics:
             self._anchor = None
             self.attach_force_ned_n = (0.0, 0.0, 0.0)
 
-        # 3. perch attachment: point constraint at the tip + tilt restraint, no yaw torque (bearing)
+        # 3. perch attachment: point constraint at the tip + tilt restraint, no yaw torque (bearing);
+        #    once open and released, the open claws still straddling the target keep it between them
         if self._anchor is not None:
             self._attachment(r, tip, tip_off, tip_v, z_b, acc, dt_s)
+        elif (g.engaged_target is not None and nearest is not None and nearest.name == g.engaged_target
+              and g.state is GripperState.OPEN):
+            self._open_claws(nearest, tip, tip_off, tip_v, z_b, acc)
 
         # 4. cable winding while the holder is held; opening at the full winding angle
         tau_z = g.wind(dt_s, self.body.omega_frd_rad_s[2])
@@ -542,19 +551,8 @@ class Physics:
         a, d = tgt.closest_axis_point(c_ned)
         pen = tgt.radius_m + rg - d
         # lateral offset of the axis from the tip, perpendicular to body z and to the axis
-        a_tip, d_tip = tgt.closest_axis_point(tip)
-        v = (a_tip[0] - tip[0], a_tip[1] - tip[1], a_tip[2] - tip[2])
-        vz = v[0] * z_b[0] + v[1] * z_b[1] + v[2] * z_b[2]
-        v1 = (v[0] - vz * z_b[0], v[1] - vz * z_b[1], v[2] - vz * z_b[2])
-        w = tgt.axis_ned
-        wz = w[0] * z_b[0] + w[1] * z_b[1] + w[2] * z_b[2]
-        wp = (w[0] - wz * z_b[0], w[1] - wz * z_b[1], w[2] - wz * z_b[2])
-        wn = math.sqrt(wp[0] ** 2 + wp[1] ** 2 + wp[2] ** 2)
-        if wn > 1e-6:
-            wp = (wp[0] / wn, wp[1] / wn, wp[2] / wn)
-            s = v1[0] * wp[0] + v1[1] * wp[1] + v1[2] * wp[2]
-            v1 = (v1[0] - s * wp[0], v1[1] - s * wp[1], v1[2] - s * wp[2])
-        lateral = math.sqrt(v1[0] ** 2 + v1[1] ** 2 + v1[2] ** 2)
+        _, d_tip = tgt.closest_axis_point(tip)
+        _, lateral = self._lateral_offset(tgt, tip, z_b)
 
         force = None
         off_contact = None
@@ -579,6 +577,40 @@ class Physics:
                             on_activation_surface=on_surface, lateral_offset_m=lateral,
                             surface_gap_m=d_tip - tgt.radius_m)
         return report, force, off_contact
+
+    @staticmethod
+    def _lateral_offset(tgt: CylinderTarget, tip: Vec3, z_b: Vec3) -> tuple[Vec3, float]:
+        """Offset from the tip to the target's axis perpendicular to body z and to the axis (the
+        direction across the claws) and its length."""
+        a_tip, _ = tgt.closest_axis_point(tip)
+        v = (a_tip[0] - tip[0], a_tip[1] - tip[1], a_tip[2] - tip[2])
+        vz = v[0] * z_b[0] + v[1] * z_b[1] + v[2] * z_b[2]
+        v1 = (v[0] - vz * z_b[0], v[1] - vz * z_b[1], v[2] - vz * z_b[2])
+        w = tgt.axis_ned
+        wz = w[0] * z_b[0] + w[1] * z_b[1] + w[2] * z_b[2]
+        wp = (w[0] - wz * z_b[0], w[1] - wz * z_b[1], w[2] - wz * z_b[2])
+        wn = math.sqrt(wp[0] ** 2 + wp[1] ** 2 + wp[2] ** 2)
+        if wn > 1e-6:
+            wp = (wp[0] / wn, wp[1] / wn, wp[2] / wn)
+            s = v1[0] * wp[0] + v1[1] * wp[1] + v1[2] * wp[2]
+            v1 = (v1[0] - s * wp[0], v1[1] - s * wp[1], v1[2] - s * wp[2])
+        return v1, math.sqrt(v1[0] ** 2 + v1[1] ** 2 + v1[2] ** 2)
+
+    def _open_claws(self, tgt: CylinderTarget, tip: Vec3, tip_off: Vec3, tip_v: Vec3, z_b: Vec3, acc) -> None:
+        """Open claws still straddling the target (holder held, no longer attached): the target lies
+        between them, so the tip cannot slide sideways across the target by more than the claws'
+        half-width (``capture_half_width_m``); beyond it a claw pushes the target back (spring-damper,
+        push only). Along body z and along the axis the claws slide freely (detach, unwind in place)."""
+        cp = self.contact
+        v1, lateral = self._lateral_offset(tgt, tip, z_b)
+        excess = lateral - self.gripper.params.capture_half_width_m
+        if excess <= 0.0 or lateral < 1e-9:
+            return
+        u = (v1[0] / lateral, v1[1] / lateral, v1[2] / lateral)  # tip -> axis, across the claws
+        v_out = -(tip_v[0] * u[0] + tip_v[1] * u[1] + tip_v[2] * u[2])  # tip moving away from the axis
+        n = cp.target_stiffness_n_per_m * excess + cp.target_damping_n_s_per_m * v_out
+        if n > 0.0:
+            self._add(acc, tip_off, (n * u[0], n * u[1], n * u[2]))
 
     @staticmethod
     def _new_anchor(tgt: CylinderTarget, tip: Vec3, t_s: float, seat_time_s: float) -> dict:
