@@ -1,0 +1,4 @@
+"""Operator control of a running mission over a local Unix socket: `abort` and `status`."""
+from sparo_mission.control.server import ControlServer, ControlError, request, runtime_dir, socket_path
+
+__all__ = ["ControlServer", "ControlError", "request", "runtime_dir", "socket_path"]

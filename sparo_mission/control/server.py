@@ -1,0 +1,165 @@
+"""The control socket: one JSON request per connection, one JSON reply.
+
+Where: `$XDG_RUNTIME_DIR/sparo-mission/` (or `/tmp/sparo-mission-$UID/`), a directory of mode
+0700 owned by us, holding `<pid>.sock` (mode 0600) for each running mission and `current`, a
+symlink to the newest one, so `sparo-mission abort` / `status` need no arguments. Only the user
+who started the mission can connect: the directory and the socket say so, and the server also
+checks the peer's uid (SO_PEERCRED) where the platform has it.
+
+Requests:  {"cmd": "status"}  ->  {"ok": true, "status": {...}}
+           {"cmd": "abort"}   ->  {"ok": true, "interrupted": STATE, "reaction": TEXT, ...}
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket as _socket
+import stat
+import struct
+from pathlib import Path
+from typing import Any, Awaitable, Callable
+
+MAX_REQUEST_BYTES = 4096
+REQUEST_TIMEOUT_S = 5.0
+
+
+class ControlError(RuntimeError):
+    """No running mission, or it did not answer."""
+
+
+def runtime_dir() -> Path:
+    base = os.environ.get("XDG_RUNTIME_DIR")
+    if base and os.path.isdir(base):
+        return Path(base) / "sparo-mission"
+    return Path(f"/tmp/sparo-mission-{os.getuid()}")
+
+
+def _private_dir() -> Path:
+    d = runtime_dir()
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    st = d.lstat()
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+        raise ControlError(f"{d} is not a directory owned by us; refusing to use it")
+    if stat.S_IMODE(st.st_mode) != 0o700:
+        os.chmod(d, 0o700)
+    return d
+
+
+def socket_path() -> Path:
+    """The socket of the running mission (through `current`)."""
+    return runtime_dir() / "current"
+
+
+class ControlServer:
+    """Serves `abort` and `status` for one running mission."""
+
+    def __init__(self, on_abort: Callable[[], Awaitable[dict[str, Any]]],
+                 on_status: Callable[[], dict[str, Any]], directory: Path | None = None):
+        self._on_abort = on_abort
+        self._on_status = on_status
+        self._dir = directory
+        self._server: asyncio.AbstractServer | None = None
+        self.path: Path | None = None
+
+    async def start(self) -> Path:
+        d = self._dir or _private_dir()
+        path = d / f"{os.getpid()}.sock"
+        if path.exists() or path.is_symlink():
+            path.unlink()
+        old_umask = os.umask(0o177)          # the socket is created 0600, never briefly wider
+        try:
+            self._server = await asyncio.start_unix_server(self._handle, path=str(path))
+        finally:
+            os.umask(old_umask)
+        os.chmod(path, 0o600)
+        current = d / "current"
+        tmp = d / f".current.{os.getpid()}"
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        os.symlink(path.name, tmp)
+        os.replace(tmp, current)             # atomic: a client never sees a half-written pointer
+        self.path = path
+        return path
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+            await self._server.wait_closed()
+            self._server = None
+        if self.path is not None:
+            current = self.path.parent / "current"
+            try:
+                if current.is_symlink() and os.readlink(current) == self.path.name:
+                    current.unlink()
+            except OSError:
+                pass
+            try:
+                self.path.unlink()
+            except OSError:
+                pass
+            self.path = None
+
+    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            if not _peer_is_us(writer):
+                reply: dict[str, Any] = {"ok": False, "error": "permission denied"}
+            else:
+                line = await asyncio.wait_for(reader.readline(), REQUEST_TIMEOUT_S)
+                reply = await self._dispatch(line[:MAX_REQUEST_BYTES])
+        except (asyncio.TimeoutError, ConnectionError) as exc:
+            reply = {"ok": False, "error": f"bad request: {exc}"}
+        try:
+            writer.write((json.dumps(reply, default=str) + "\n").encode())
+            await writer.drain()
+        except ConnectionError:
+            pass
+        finally:
+            writer.close()
+
+    async def _dispatch(self, line: bytes) -> dict[str, Any]:
+        try:
+            req = json.loads(line.decode() or "{}")
+            cmd = req.get("cmd") if isinstance(req, dict) else None
+        except (ValueError, UnicodeDecodeError):
+            return {"ok": False, "error": "request is not JSON"}
+        if cmd == "status":
+            return {"ok": True, "status": self._on_status()}
+        if cmd == "abort":
+            ack = await self._on_abort()
+            return {"ok": True, **ack} if "ok" not in ack else ack
+        return {"ok": False, "error": f"unknown command {cmd!r} (abort, status)"}
+
+
+def _peer_is_us(writer: asyncio.StreamWriter) -> bool:
+    sock = writer.get_extra_info("socket")
+    if sock is None or not hasattr(_socket, "SO_PEERCRED"):
+        return True                       # the 0700 directory and 0600 socket still protect us
+    try:
+        creds = sock.getsockopt(_socket.SOL_SOCKET, _socket.SO_PEERCRED, struct.calcsize("3i"))
+    except OSError:
+        return True
+    _pid, uid, _gid = struct.unpack("3i", creds)
+    return uid == os.getuid()
+
+
+async def request(cmd: str, path: Path | None = None, timeout_s: float = 30.0) -> dict[str, Any]:
+    """Send one request to the running mission and return its reply."""
+    path = path or socket_path()
+    if not (path.exists()):
+        raise ControlError("no running mission (no control socket at " + str(path) + ")")
+    try:
+        reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(path)), timeout_s)
+    except (OSError, asyncio.TimeoutError) as exc:
+        raise ControlError(f"no running mission answers at {path}: {exc}") from None
+    try:
+        writer.write((json.dumps({"cmd": cmd}) + "\n").encode())
+        await writer.drain()
+        line = await asyncio.wait_for(reader.readline(), timeout_s)
+    except (OSError, asyncio.TimeoutError) as exc:
+        raise ControlError(f"the mission did not answer: {exc}") from None
+    finally:
+        writer.close()
+    if not line:
+        raise ControlError("the mission closed the connection without an answer")
+    return json.loads(line.decode())

@@ -1,0 +1,535 @@
+"""Runs the mission machine: one phase task per state, one place that fires triggers.
+
+Everything that can end or redirect a phase arrives as an item on one queue, and only the main
+loop (`Executor.run`) fires triggers, so transitions never interleave:
+  - a phase task returns PhaseResult(event) -> (state, event): ignored if the state has changed;
+  - the operator (control socket, SIGINT/SIGTERM) -> "abort", acknowledged with the reaction;
+  - monitors running for the whole flight: pilot override (mode left the modes we asked for),
+    link lost, low battery, the setpoint watchdog (stale setpoints -> BRAKE -> "abort").
+Entering a state logs its phase line and starts its phase task; leaving it cancels the task.
+
+The executor owns the 100 Hz SetpointStreamer, its Watchdog, the telemetry log and the planner
+client (a separate process in flight, see planner_process.py).
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from dataclasses import dataclass
+from functools import partial
+from typing import Any, Callable
+
+from sparo_mission.execution import machine as table
+from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.mission.config import Mission, Target
+from sparo_mission.phases import (
+    approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
+)
+from sparo_mission.phases.base import MissionData, PhaseResult, Source
+from sparo_mission.types import ExitCode, RateThrustTarget, Setpoint, Vec3, VehicleState
+
+_log = logging.getLogger(__name__)
+
+PHASE_RUN: dict[str, Callable[[Any], Any]] = {
+    "preflight": preflight.run,
+    "takeoff": takeoff.run,
+    "approach": approach.run,
+    "perch": perch.run,
+    "retreat": retreat.run,
+    "dwell": dwell.run,
+    "release.yaw_open": yaw_open.run,
+    "release.unwind": unwind.run,
+    "detach": detach.run,
+    "land": land.run,
+    "stay": hold.stay,
+    "abort.disarm": hold.disarm,
+    "abort.land": hold.hold_land,
+    "abort.stay": hold.stay,
+    "abort.pilot": hold.pilot,
+    "abort.lost": hold.lost,
+}
+
+# phases whose log line names the target
+_TARGET_STATES = {"approach", "perch", "retreat", "dwell", "release.yaw_open", "release.unwind", "detach", "stay"}
+
+MONITOR_PERIOD_S = 0.02
+TELEMETRY_POLL_S = 0.01
+LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartbeat timeout
+BATTERY_LOW_FOR_S = 2.0
+
+
+@dataclass
+class _Item:
+    state: str | None          # the state that produced it (None: from outside, always valid)
+    trigger: str
+    kwargs: dict
+    ack: asyncio.Future | None = None
+
+
+class MissionModel:
+    """The machine's model: conditions and transition callbacks named in machine.TRANSITIONS."""
+
+    def __init__(self, ex: "Executor"):
+        self._ex = ex
+
+    # conditions
+    def has_next_target(self, ev) -> bool:
+        d = self._ex.data
+        return d.target_index + 1 < len(self._ex.mission.targets)
+
+    def aborting(self, ev) -> bool:
+        return self._ex.data.aborting
+
+    def can_retry(self, ev) -> bool:
+        return self._ex.data.retries < self._ex.mission.perch.max_retries
+
+    def attached(self, ev) -> bool:
+        # contact detected, or the tip is at the anchor already (the gripper may have closed
+        # before the detector saw the stall): treat as perched, the 'stay' reaction checks it
+        return self._ex.data.attached or self._ex.tip_at_anchor()
+
+    def perched_reaction_is_stay(self, ev) -> bool:
+        return self._ex.mission.safety.abort_perched == "stay"
+
+    def opening_reaction_is_finish(self, ev) -> bool:
+        return self._ex.mission.safety.abort_opening == "finish"
+
+    # callbacks
+    def next_target(self, ev) -> None:
+        d = self._ex.data
+        d.target_index += 1
+        d.retries = 0
+        d.t_open_s = None
+
+    def count_retry(self, ev) -> None:
+        d = self._ex.data
+        d.retries += 1
+        self._ex.event("retry", target=self._ex.target.name, retry=d.retries,
+                       max_retries=self._ex.mission.perch.max_retries, reason=ev.kwargs.get("reason", ""))
+
+    def give_up(self, ev) -> None:
+        d = self._ex.data
+        if not d.aborting:
+            d.outcome = "failed"
+            d.reason = (f"perch on {self._ex.target.name!r} failed after {d.retries} retries: "
+                        f"{ev.kwargs.get('reason', '')}")
+        self._ex.event("give_up", target=self._ex.target.name, reason=d.reason)
+
+    def note_abort(self, ev) -> None:
+        self._ex._note_abort(ev)
+
+    def note_override(self, ev) -> None:
+        d = self._ex.data
+        d.aborting = True
+        d.outcome, d.reason = "aborted", f"pilot override (mode {ev.kwargs.get('mode', '?')})"
+        self._ex.last_abort = {"interrupted": self.state, "reaction": "stopped sending; the pilot has control",
+                               "reason": d.reason}
+
+    def note_link_lost(self, ev) -> None:
+        d = self._ex.data
+        d.aborting = True
+        d.outcome, d.reason = "failed", "link lost"
+        if self.state in table.GROUND_STATES:
+            d.exit_hint = int(ExitCode.VEHICLE_UNUSABLE)
+        self._ex.last_abort = {"interrupted": self.state,
+                               "reaction": "stopped sending; the autopilot's failsafe is in charge",
+                               "reason": d.reason}
+
+
+class _Ctx:
+    """PhaseContext for one phase task; dead once its state is left (stream calls are ignored)."""
+
+    def __init__(self, ex: "Executor", state_name: str):
+        self._ex = ex
+        self.state_name = state_name
+        self.alive = True
+        self.mission = ex.mission
+        self.data = ex.data
+        self.log = ex.log
+
+    @property
+    def port(self):
+        return self._ex.port
+
+    @property
+    def state(self) -> VehicleState:
+        return self._ex.port.state
+
+    @property
+    def target(self) -> Target:
+        return self._ex.target
+
+    @property
+    def streaming(self) -> bool:
+        return self._ex.streamer.streaming
+
+    @property
+    def last_thrust_n(self) -> float | None:
+        sp = self._ex.streamer.last_setpoint
+        return sp.thrust_n if isinstance(sp, RateThrustTarget) else None
+
+    def stream(self, source: Source) -> None:
+        if self.alive:
+            self._ex.stream(source)
+
+    def stop_stream(self) -> None:
+        self._ex.streamer.clear_source()
+
+    def expect_modes(self, *modes: str) -> None:
+        if self.alive:
+            self._ex.expect_modes(*modes)
+
+    async def plan(self, p_m: Vec3, v_m_s: Vec3, yaw_rad: float, anchor_m: Vec3):
+        return await self._ex.plan(p_m, v_m_s, yaw_rad, anchor_m)
+
+    async def connect(self) -> None:
+        await self._ex.connect()
+
+    @property
+    def configure_parameters(self) -> bool:
+        return self._ex.configure_parameters
+
+    def event(self, event: str, **fields: Any) -> None:
+        self._ex.event(event, **fields)
+
+
+class Executor:
+    """Flies one mission over `port` (a VehiclePort). `await run()` returns the exit code."""
+
+    def __init__(self, mission: Mission, port: Any, log: Any, planner: Any, *,
+                 connect_url: str | None = None, connect_timeout_s: float = 30.0,
+                 echo: Callable[[str], None] | None = None, rate_hz: float = 100.0,
+                 watchdog_thread: bool = True, configure_parameters: bool = False):
+        self.mission = mission
+        self.port = port
+        self.log = log
+        self.planner = planner
+        self.connect_url = connect_url
+        self.connect_timeout_s = connect_timeout_s
+        # dry run: bring the simulated vehicle's parameters to the required values before the checks
+        self.configure_parameters = configure_parameters
+        self.echo = echo
+        self.data = MissionData()
+        self.last_abort: dict[str, Any] | None = None
+        self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log)
+        self.watchdog = Watchdog(self.streamer, port, setpoint_timeout_s=mission.safety.setpoint_timeout_s,
+                                 on_fire=self._on_watchdog, log=log, use_thread=watchdog_thread)
+        self.model = MissionModel(self)
+        self.machine = table.build(self.model, on_exception=self._on_machine_error)
+        for name in self.machine.get_nested_state_names():
+            if name in table.PHASE_OF_STATE:
+                st = self.machine.get_state(name)
+                st.add_callback("enter", partial(self._on_enter, name))
+                st.add_callback("exit", partial(self._on_exit, name))
+        self._queue: asyncio.Queue[_Item] = asyncio.Queue()
+        self._task: asyncio.Task | None = None
+        self._ctx: _Ctx | None = None
+        self._expected: frozenset[str] | None = None   # None: not watching (on the ground)
+        self._transitional: frozenset[str] = frozenset()
+        self._pilot_has_control = False
+        self._once: set[str] = set()
+        self._connected = False
+        self.phases_seen: list[str] = []
+
+    # ------------------------------------------------------------------------------ public API
+    @property
+    def state(self) -> str:
+        return self.model.state
+
+    @property
+    def target(self) -> Target:
+        return self.mission.targets[min(self.data.target_index, len(self.mission.targets) - 1)]
+
+    async def run(self) -> ExitCode:
+        self.streamer.start()
+        self.watchdog.start()
+        monitors = [asyncio.create_task(c(), name=c.__name__) for c in
+                    (self._log_telemetry, self._watch_mode, self._watch_link, self._watch_battery)]
+        try:
+            await self.model.trigger("start")
+            while self.model.state != table.FINAL_STATE:
+                item = await self._queue.get()
+                if item.state is not None and item.state != self.model.state:
+                    continue                     # a late result of a phase we already left
+                before = self.model.state
+                ok = await self.model.trigger(item.trigger, **item.kwargs)
+                if item.ack is not None and not item.ack.done():
+                    item.ack.set_result(self._ack(before, ok))
+        finally:
+            await self._cancel_phase()
+            for t in monitors:
+                t.cancel()
+            await asyncio.gather(*monitors, return_exceptions=True)
+            await self.watchdog.stop()
+            await self.streamer.stop()
+        stats = self.streamer.stats()
+        self.event("stream_stats", sent=stats.sent, skipped=stats.skipped_ticks,
+                   period_p50_s=stats.period_p50_s, period_p99_s=stats.period_p99_s, max_gap_s=stats.max_gap_s)
+        self.log.result(self.data.outcome, self.data.reason or self.data.outcome)
+        return self.exit_code()
+
+    def exit_code(self) -> ExitCode:
+        d = self.data
+        if d.exit_hint is not None:
+            return ExitCode(d.exit_hint)
+        return {"completed": ExitCode.OK, "aborted": ExitCode.ABORTED}.get(d.outcome, ExitCode.FAILED_IN_FLIGHT)
+
+    async def request_abort(self, reason: str = "operator", outcome: str = "aborted") -> dict[str, Any]:
+        """Abort with the reaction of the current state; returns the acknowledgement."""
+        fut = asyncio.get_running_loop().create_future()
+        self._queue.put_nowait(_Item(None, "abort", {"reason": reason, "outcome": outcome}, fut))
+        return await fut
+
+    def request_abort_nowait(self, reason: str = "operator", outcome: str = "aborted") -> None:
+        self._queue.put_nowait(_Item(None, "abort", {"reason": reason, "outcome": outcome}))
+
+    def status(self) -> dict[str, Any]:
+        st = self.port.state
+        return {
+            "mission": self.mission.name,
+            "state": self.model.state,
+            "phase": table.log_phase_of(self.model.state),
+            "target": self.target.name,
+            "t_s": round(self.log.now_s(), 3),
+            "outcome": self.data.outcome,
+            "reason": self.data.reason,
+            "aborting": self.data.aborting,
+            "mode": st.mode, "armed": st.armed, "in_air": st.in_air,
+            "p_m": [round(x, 3) for x in st.p_m], "battery_pct": None if math.isnan(st.battery_pct) else st.battery_pct,
+        }
+
+    def tip_at_anchor(self, margin_m: float = 0.1) -> bool:
+        from sparo_mission.phases.base import norm, rotate, sub
+
+        st = self.port.state
+        r = rotate(st.q, self.mission.gripper.tip_offset_m)
+        tip = (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
+        return norm(sub(tip, self.target.anchor_m)) < self.target.diameter_m / 2 + margin_m
+
+    # --------------------------------------------------------------------- services for phases
+    def stream(self, source: Source) -> None:
+        if self._pilot_has_control or self.streamer.halted_reason is not None:
+            return
+        self.streamer.set_source(source)
+
+    def expect_modes(self, *modes: str) -> None:
+        cur = self.port.state.mode
+        self._transitional = frozenset({cur}) | (self._expected or frozenset())
+        self._expected = frozenset(modes)
+        if self.watchdog.reason is not None:
+            self._expected |= {"BRAKE"}
+
+    async def plan(self, p_m, v_m_s, yaw_rad, anchor_m):
+        return await self.planner.solve(p_m, v_m_s, yaw_rad, anchor_m)
+
+    async def connect(self) -> None:
+        if not self._connected and self.connect_url is not None:
+            await self.port.connect(self.connect_url, self.connect_timeout_s)
+        self._connected = True
+
+    def event(self, event: str, **fields: Any) -> None:
+        if "t_s" in fields:              # FlightLog.write's own keyword (the line's time)
+            fields["at_s"] = fields.pop("t_s")
+        self.log.event(event, **fields)
+        if self.echo is not None and event not in ("preflight_check", "plan", "stream_stats", "parameter_set"):
+            self.echo(f"{self.log.now_s():7.2f}  event  {event}" + _brief(fields))
+
+    # ------------------------------------------------------------------------ machine callbacks
+    async def _on_enter(self, name: str, ev) -> None:
+        log_name = table.log_phase_of(name)
+        fields: dict[str, Any] = {}
+        if name in _TARGET_STATES:
+            fields["target"] = self.target.name
+        if name == "release.unwind":
+            fields["t_open_s"] = self.data.t_open_s
+        if log_name == "abort" and self.last_abort:
+            fields.update(self.last_abort)
+        if name == "done":
+            fields.update(outcome=self.data.outcome, reason=self.data.reason)
+        if log_name is not None:
+            self._log_phase(log_name, fields)
+        if name == table.FINAL_STATE:
+            return
+        ctx = _Ctx(self, name)
+        self._ctx = ctx
+        self._task = asyncio.create_task(self._run_phase(ctx, PHASE_RUN[name]), name=f"phase:{name}")
+
+    def _log_phase(self, log_name: str, fields: dict[str, Any]) -> None:
+        self.log.phase(log_name, **fields)
+        self.phases_seen.append(log_name)
+        if self.echo is not None:
+            self.echo(f"{self.log.now_s():7.2f}  phase  {log_name}" + _brief(fields))
+
+    async def _on_exit(self, name: str, ev) -> None:
+        await self._cancel_phase()
+
+    async def _cancel_phase(self) -> None:
+        task, self._task = self._task, None
+        if self._ctx is not None:
+            self._ctx.alive = False
+        if task is not None and not task.done() and task is not asyncio.current_task():
+            task.cancel()
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    async def _run_phase(self, ctx: _Ctx, fn) -> None:
+        try:
+            result: PhaseResult = await fn(ctx)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # a phase bug or a refused command: take the safe way out
+            _log.exception("phase %s failed", ctx.state_name)
+            self.event("phase_error", state=ctx.state_name, error=f"{type(exc).__name__}: {exc}")
+            result = self._error_result(ctx.state_name, f"{ctx.state_name}: {type(exc).__name__}: {exc}")
+            self._queue.put_nowait(_Item(ctx.state_name, result.event, result.data))
+            return
+        kwargs = dict(result.data)
+        if result.reason:
+            kwargs["reason"] = result.reason
+        if result.event in ("failed", "not_opened") and self.data.outcome == "completed":
+            self.data.outcome, self.data.reason = "failed", result.reason or f"{ctx.state_name} failed"
+        self._queue.put_nowait(_Item(ctx.state_name, result.event, kwargs))
+
+    def _error_result(self, state: str, reason: str) -> PhaseResult:
+        d = self.data
+        if state == "preflight":
+            d.exit_hint, d.outcome, d.reason = int(ExitCode.VEHICLE_UNUSABLE), "failed", reason
+            return PhaseResult("unusable", reason)
+        if state in ("land",):
+            d.outcome, d.reason = "failed", reason
+            return PhaseResult("failed", reason)
+        if state.startswith("abort") or state == "stay":
+            if d.outcome == "completed":
+                d.outcome = "failed"
+            d.reason = (d.reason + "; " if d.reason else "") + reason
+            return PhaseResult("ended", reason)
+        return PhaseResult("abort", reason, {"reason": reason, "outcome": "failed"})
+
+    def _note_abort(self, ev) -> None:
+        d = self.data
+        src = self.model.state
+        dest = ev.transition.dest
+        reason = ev.kwargs.get("reason", "operator")
+        outcome = ev.kwargs.get("outcome", "aborted")
+        if dest is None:
+            reaction = ("finish the opening, then detach and land" if src.startswith("release")
+                        else "already ending: continue")
+        elif dest == "abort.land" and self.mission.safety.abort_in_flight == "rtl":
+            reaction = "in flight: stop the trajectory, hold, then return to launch"
+        else:
+            reaction = table.REACTION_OF_DEST[dest]
+        if d.outcome == "completed":        # a mission that has already failed stays failed
+            d.outcome, d.reason = outcome, reason
+        d.aborting = True
+        self.last_abort = {"interrupted": src, "reaction": reaction, "reason": reason}
+        self.event("abort_requested", **self.last_abort)
+        if dest == "release":
+            # the reaction is made of ordinary phases: mark where the abort happened in the phase list
+            self._log_phase("abort", dict(self.last_abort))
+
+    def _ack(self, before: str, ok: bool) -> dict[str, Any]:
+        if ok and self.last_abort is not None:
+            return {"ok": True, **self.last_abort, "state": self.model.state}
+        return {"ok": False, "interrupted": before, "reaction": "none: the mission has ended",
+                "state": self.model.state}
+
+    async def _on_machine_error(self, ev) -> None:
+        err = ev.error
+        self.event("machine_error", state=self.model.state, trigger=ev.event.name if ev.event else None,
+                   error=f"{type(err).__name__}: {err}")
+        if isinstance(err, asyncio.CancelledError):
+            raise err
+        if ev.event is not None and ev.event.name != "abort" and self.model.state != table.FINAL_STATE:
+            self.request_abort_nowait(f"internal error: {err}", outcome="failed")
+
+    # --------------------------------------------------------------------------------- monitors
+    def _post_once(self, key: str, trigger: str, **kwargs: Any) -> None:
+        if key not in self._once:
+            self._once.add(key)
+            self._queue.put_nowait(_Item(None, trigger, kwargs))
+
+    def _on_watchdog(self, reason: str) -> None:
+        # The watchdog has halted the streamer and is commanding BRAKE: that mode is ours now.
+        if self._expected is not None:
+            self._expected |= {"BRAKE"}
+        self._post_once("watchdog", "abort", reason=f"setpoint watchdog: {reason}", outcome="failed")
+
+    async def _log_telemetry(self) -> None:
+        last = None
+        while True:
+            st = self.port.state
+            if st.stamp_s != last and st.stamp_s > 0:
+                last = st.stamp_s
+                self.log.telemetry(st)
+            await asyncio.sleep(TELEMETRY_POLL_S)
+
+    async def _watch_mode(self) -> None:
+        """The pilot changed the mode: stop sending at once, never fight the pilot."""
+        while True:
+            await asyncio.sleep(MONITOR_PERIOD_S)
+            exp = self._expected
+            st = self.port.state
+            if exp is None or not st.link_ok or st.mode in ("", "UNKNOWN"):
+                continue
+            # The link also tells us when a mode change was not commanded by us (MavsdkLink);
+            # otherwise judge by the modes the phases said they asked for.
+            external = bool(getattr(st, "mode_external", False))
+            if not external:
+                if st.mode in exp:
+                    self._transitional = frozenset()
+                    continue
+                if st.mode in self._transitional:
+                    continue
+            self._pilot_has_control = True
+            self.streamer.clear_source()
+            self._expected = None
+            self.event("pilot_override", mode=st.mode, state=self.model.state)
+            self._post_once("override", "override", mode=st.mode)
+
+    async def _watch_link(self) -> None:
+        lost_since = None
+        while True:
+            await asyncio.sleep(MONITOR_PERIOD_S)
+            if self._expected is None and not self._pilot_has_control:
+                lost_since = None            # on the ground: preflight checks the link itself
+                continue
+            if self.port.state.link_ok:
+                lost_since = None
+                continue
+            now = time.monotonic()
+            lost_since = lost_since or now
+            if now - lost_since >= LINK_LOST_AFTER_S and not self._pilot_has_control:
+                self.event("link_lost", state=self.model.state)
+                self._post_once("link", "link_lost")
+
+    async def _watch_battery(self) -> None:
+        low_since = None
+        limit = self.mission.safety.min_battery_pct
+        while True:
+            await asyncio.sleep(MONITOR_PERIOD_S * 5)
+            pct = self.port.state.battery_pct
+            if self._expected is None or math.isnan(pct) or pct >= limit:
+                low_since = None
+                continue
+            now = time.monotonic()
+            low_since = low_since or now
+            if now - low_since >= BATTERY_LOW_FOR_S:
+                self.event("battery_low", battery_pct=pct, limit_pct=limit)
+                self._post_once("battery", "abort", reason=f"battery low ({pct:.0f} %)", outcome="failed")
+
+
+def _brief(fields: dict[str, Any]) -> str:
+    parts = []
+    for k, v in fields.items():
+        if isinstance(v, float):
+            v = f"{v:.3f}"
+        elif isinstance(v, (list, tuple)):
+            v = "[" + ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in v) + "]"
+        elif isinstance(v, dict):
+            continue
+        parts.append(f"{k}={v}")
+    return ("  " + " ".join(parts)) if parts else ""

@@ -1,0 +1,78 @@
+"""The planner in its own process: CasADi holds the GIL while it solves, which would stall the
+100 Hz setpoint stream if it ran in a thread of the flight process.
+
+One worker (ProcessPoolExecutor, max_workers=1, "spawn" start method: the flight process has
+MAVSDK's C threads, which must not be forked). The initializer builds the `Planner` once (the NLP
+build takes seconds); each solve is warm-started from the previous solution for the same anchor,
+kept in the worker so no solver internals cross the process boundary twice. The worker runs
+at a lower priority: on a small companion computer (2 cores) a busy solver must not delay the
+setpoint stream past the watchdog's limit.
+"""
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from sparo_mission.mission.config import Mission
+
+_PLANNER: Any = None
+_WARM: dict[tuple[float, float, float], Any] = {}
+
+
+PLANNER_NICE = 10   # the solver yields the CPU to the flight process (and the 100 Hz stream)
+
+
+def _init(vehicle, gripper, settings, max_obstacles: int) -> None:
+    global _PLANNER
+    try:
+        os.nice(PLANNER_NICE)
+    except OSError:
+        pass
+    from sparo_mission.planning import Planner
+
+    _PLANNER = Planner(vehicle, gripper, settings, max_obstacles=max_obstacles)
+
+
+def _ping() -> bool:
+    return _PLANNER is not None
+
+
+def _solve(p_m, v_m_s, yaw_rad, anchor_m, obstacles):
+    from sparo_mission.planning import StartState
+
+    key = tuple(float(a) for a in anchor_m)
+    start = StartState(p_m=tuple(p_m), v_m_s=tuple(v_m_s), yaw_rad=float(yaw_rad))
+    result = _PLANNER.solve(start, anchor_m=key, obstacles=obstacles, warm_start=_WARM.get(key))
+    if not result.ok and key in _WARM:   # a bad warm start must not be why we fail: try cold
+        result = _PLANNER.solve(start, anchor_m=key, obstacles=obstacles)
+    if result.ok:
+        _WARM[key] = result
+    return result
+
+
+class ProcessPlanner:
+    """`await solve(...)` runs the planner in the worker process; the event loop keeps streaming."""
+
+    def __init__(self, mission: Mission):
+        self._mission = mission
+        self._pool = ProcessPoolExecutor(
+            max_workers=1,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init,
+            initargs=(mission.vehicle, mission.gripper, mission.planner, max(4, len(mission.obstacles))),
+        )
+
+    async def warm_up(self) -> None:
+        """Start the worker and build the NLP now rather than at the first solve."""
+        await asyncio.get_running_loop().run_in_executor(self._pool, _ping)
+
+    async def solve(self, p_m, v_m_s, yaw_rad, anchor_m):
+        return await asyncio.get_running_loop().run_in_executor(
+            self._pool, _solve, tuple(p_m), tuple(v_m_s), float(yaw_rad), tuple(anchor_m),
+            tuple(self._mission.obstacles))
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,52 @@
+"""Approach: plan from the actual hover state (in the planner process), then track the trajectory.
+
+While the planner works the previous phase's hold setpoint keeps streaming. The approach hands
+over to perch at T - PERCH_LEAD_S; the same source keeps running in perch (no setpoint jump),
+and after T it keeps pushing the tip `push_above_anchor_m` past the anchor so that the gripper
+sees its activation force (9 N).
+"""
+from __future__ import annotations
+
+import asyncio
+
+from sparo_mission.phases.base import PhaseContext, PhaseResult, Source, now_s, wrap_pi
+from sparo_mission.types import PositionTarget
+
+PERCH_LEAD_S = 1.0             # perch (contact watch) starts this long before T
+
+
+def trajectory_source(traj, push_m: float, push_speed_m_s: float) -> Source:
+    """Track `traj` (position, velocity, acceleration, yaw); after T rise `push_m` more, then stay."""
+    T = traj.duration_s
+    end = traj.sample(T)
+    push_s = push_m / max(push_speed_m_s, 1e-3)
+
+    def source(t_s: float) -> PositionTarget:
+        if t_s <= T:
+            s = traj.sample(t_s)
+            return PositionTarget(p_m=s.p_m, v_m_s=s.v_m_s, a_m_s2=s.a_m_s2, yaw_rad=wrap_pi(s.yaw_rad))
+        dt = t_s - T
+        dz = min(push_m, dt * push_speed_m_s)
+        vz = push_speed_m_s if dt < push_s else 0.0
+        return PositionTarget(p_m=(end.p_m[0], end.p_m[1], end.p_m[2] + dz), v_m_s=(0.0, 0.0, vz),
+                              yaw_rad=wrap_pi(end.yaw_rad))
+
+    return source
+
+
+async def run(ctx: PhaseContext) -> PhaseResult:
+    m, data, target = ctx.mission, ctx.data, ctx.target
+    st = ctx.state
+    res = await ctx.plan(st.p_m, st.v_m_s, st.yaw_rad, target.anchor_m)
+    if not res.ok:
+        return PhaseResult("failed", f"approach: no trajectory to {target.name!r} ({res.status})")
+    traj = res.trajectory
+    ctx.event("plan", target=target.name, status=res.status, duration_s=traj.duration_s,
+              solve_time_s=getattr(res, "solve_time_s", None))
+
+    data.trajectory = traj
+    data.attached = False
+    ctx.stream(trajectory_source(traj, m.perch.push_above_anchor_m, m.planner.contact_speed_m_s))
+    data.traj_started_s = now_s()
+    await asyncio.sleep(max(0.0, traj.duration_s - PERCH_LEAD_S))
+    return PhaseResult("arrived")

@@ -1,0 +1,234 @@
+"""What every phase gets (PhaseContext) and returns (PhaseResult), and small shared helpers."""
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Awaitable, Callable, Protocol
+
+from sparo_mission.mission.config import Mission, Target
+from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
+
+Source = Callable[[float], Setpoint]
+
+TELEMETRY_PERIOD_S = 0.02   # phases look at telemetry at 50 Hz (the link streams >= 50 Hz)
+
+
+@dataclass(frozen=True)
+class PhaseResult:
+    event: str                       # trigger of the next transition (machine.TRANSITIONS)
+    reason: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class MissionData:
+    """What phases hand on to later phases (one mission run)."""
+
+    target_index: int = 0
+    retries: int = 0                 # perch retries used on the current target
+    trajectory: Any = None           # the approach Trajectory being tracked
+    traj_started_s: float = 0.0      # monotonic time of trajectory t = 0
+    first_plan: Any = None           # PlanResult made in preflight (planner check before arming)
+    attached: bool = False           # contact detected: the gripper may be closed on the target
+    contact: dict[str, Any] = field(default_factory=dict)
+    t_open_s: float | None = None    # measured opening time t_o
+    yaw_unwrapped_rad: float = 0.0   # continuous yaw at the end of yaw_open
+    aborting: bool = False
+    outcome: str = "completed"       # "completed" | "aborted" | "failed"
+    reason: str = ""
+    exit_hint: int | None = None     # preflight: 2 (invalid input) or 3 (vehicle unusable)
+
+
+class FlightLogLike(Protocol):
+    def event(self, event: str, **fields: Any) -> None: ...
+
+
+class PhaseContext(Protocol):
+    """Provided by the executor."""
+
+    mission: Mission
+    data: MissionData
+    log: FlightLogLike
+
+    @property
+    def port(self) -> Any: ...                      # VehiclePort
+
+    @property
+    def state(self) -> VehicleState: ...            # latest telemetry
+
+    @property
+    def target(self) -> Target: ...
+
+    @property
+    def state_name(self) -> str: ...                # machine state this phase runs in
+
+    @property
+    def streaming(self) -> bool: ...                # a source is set and the streamer is not halted
+
+    @property
+    def last_thrust_n(self) -> float | None: ...    # thrust of the last rate/thrust setpoint sent
+
+    def stream(self, source: Source) -> None: ...   # replace what the streamer sends
+    def stop_stream(self) -> None: ...              # send nothing more (pilot override, link lost)
+    def expect_modes(self, *modes: str) -> None: ...  # flight modes we asked for (override watch)
+    async def plan(self, p_m: Vec3, v_m_s: Vec3, yaw_rad: float, anchor_m: Vec3) -> Any: ...
+    async def connect(self) -> None: ...           # connect the port (preflight)
+    def event(self, event: str, **fields: Any) -> None: ...
+
+
+# ------------------------------------------------------------------------------------- helpers
+def now_s() -> float:
+    return time.monotonic()
+
+
+async def wait_for(ctx: PhaseContext, predicate: Callable[[VehicleState], bool],
+                   timeout_s: float) -> bool:
+    """Poll telemetry until `predicate(state)` holds (True) or `timeout_s` passes (False)."""
+    deadline = now_s() + timeout_s
+    while True:
+        if predicate(ctx.state):
+            return True
+        if now_s() >= deadline:
+            return False
+        await asyncio.sleep(TELEMETRY_PERIOD_S)
+
+
+async def ticks(period_s: float = TELEMETRY_PERIOD_S):
+    """Yield the time since the first tick, every `period_s` (drift-free enough for monitoring)."""
+    t0 = now_s()
+    k = 0
+    while True:
+        yield now_s() - t0
+        k += 1
+        await asyncio.sleep(max(0.0, t0 + k * period_s - now_s()))
+
+
+def rotate(q: tuple[float, float, float, float], v: Vec3) -> Vec3:
+    """Rotate body vector `v` into the world by unit quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
+    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))
+
+
+def tip_m(ctx: PhaseContext, st: VehicleState | None = None) -> Vec3:
+    """Gripper tip position p + R r_tip (eq. 10), ENU, from telemetry."""
+    st = st or ctx.state
+    r = rotate(st.q, ctx.mission.gripper.tip_offset_m)
+    return (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
+
+
+def norm(v: Vec3) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def wrap_pi(a: float) -> float:
+    """Angle in (-pi, pi]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+class YawUnwrapper:
+    """Continuous yaw from wrapped samples: +-180 deg crossings add or remove a turn.
+
+    Correct as long as the yaw changes by less than pi between samples (at 50 Hz: < 9000 deg/s).
+    """
+
+    def __init__(self, yaw_rad: float):
+        self.value_rad = yaw_rad
+        self._last_wrapped = yaw_rad
+
+    def update(self, yaw_wrapped_rad: float) -> float:
+        self.value_rad += wrap_pi(yaw_wrapped_rad - self._last_wrapped)
+        self._last_wrapped = yaw_wrapped_rad
+        return self.value_rad
+
+
+def hover_thrust_n(ctx: PhaseContext) -> float:
+    return ctx.mission.vehicle.hover_thrust_n
+
+
+# ArduCopter's land detector declares "landed" when the motors sit at their lower limit with a
+# descent demanded (a thrust under hover is one) and the accelerometer is quiet for 1 s - which a
+# copter hanging from a branch at idle satisfies. Then GUIDED drops to ground idle and the
+# autopilot auto-disarms after DISARM_DELAY (10 s): the vehicle could no longer open the gripper.
+# So "idle" while perched means this share of hover thrust, above the lower limit (15 %).
+PERCHED_MIN_THRUST_FRACTION = 0.25
+
+
+# While opening and unwinding the claws must stay against the target to anchor the body (sec.
+# II-B). Once they snap open nothing holds the vehicle, and the open claws rest on a round
+# target: at hover thrust (or just above) the vehicle drifts or slides off within a second, the
+# claw holder turns with the body and the yaw never stalls. Measured against the simulator
+# (default mission): 1.0 x hover 0/3 openings detected, 1.1 x ~3/5, 1.2 x 2/2 (and the unwind
+# then turns the cable back). So we press up with 20 % more than hover; the target takes it.
+PRESS_THRUST_FRACTION = 1.20
+
+
+def press_thrust_n(ctx: PhaseContext) -> float:
+    """Thrust while yawing perched: slightly above hover, pressing the claws against the target."""
+    return PRESS_THRUST_FRACTION * ctx.mission.vehicle.hover_thrust_n
+
+
+def perched_thrust_n(ctx: PhaseContext) -> float:
+    """Thrust while hanging perched: dwell_thrust_fraction of hover, but above the land detector."""
+    f = max(ctx.mission.perch.dwell_thrust_fraction, PERCHED_MIN_THRUST_FRACTION)
+    return f * ctx.mission.vehicle.hover_thrust_n
+
+
+def hold_position(p_m: Vec3, yaw_rad: float) -> Source:
+    """Stay at p_m with yaw_rad."""
+    sp = PositionTarget(p_m=tuple(p_m), yaw_rad=wrap_pi(yaw_rad))
+    return lambda t_s: sp
+
+
+def hold_position_yawing(p_m: Vec3, yaw_rate_rad_s: float) -> Source:
+    """Hold p_m while turning at a constant yaw rate (a yaw-rate position target)."""
+    sp = PositionTarget(p_m=tuple(p_m), yaw_rad=None, yaw_rate_rad_s=yaw_rate_rad_s)
+    return lambda t_s: sp
+
+
+def linear_move(p0_m: Vec3, p1_m: Vec3, speed_m_s: float, yaw_rad: float) -> tuple[Source, float]:
+    """Straight line p0 -> p1 at constant speed (velocity feed-forward), then hold p1.
+
+    Returns the source and the travel time [s]. Used where no optimised trajectory is needed
+    (to the start point, retreat, detach descent): short, slow, obstacle-free by construction.
+    """
+    d = sub(p1_m, p0_m)
+    dist = norm(d)
+    dur_s = dist / max(speed_m_s, 1e-3)
+    u = (d[0] / dist, d[1] / dist, d[2] / dist) if dist > 1e-6 else (0.0, 0.0, 0.0)
+    v = (u[0] * speed_m_s, u[1] * speed_m_s, u[2] * speed_m_s)
+    yaw = wrap_pi(yaw_rad)
+    end = PositionTarget(p_m=tuple(p1_m), yaw_rad=yaw)
+
+    def source(t_s: float) -> Setpoint:
+        if t_s >= dur_s:
+            return end
+        s = t_s * speed_m_s
+        return PositionTarget(p_m=(p0_m[0] + u[0] * s, p0_m[1] + u[1] * s, p0_m[2] + u[2] * s),
+                              v_m_s=v, yaw_rad=yaw)
+
+    return source, dur_s
+
+
+def thrust_ramp(f0_n: float, f1_n: float, ramp_s: float,
+                yaw_rate_rad_s: float = 0.0) -> Source:
+    """Zero roll/pitch rates, yaw rate as given, thrust ramped linearly f0 -> f1 over ramp_s."""
+
+    def source(t_s: float) -> Setpoint:
+        s = 1.0 if ramp_s <= 0 else min(1.0, max(0.0, t_s / ramp_s))
+        return RateThrustTarget(w_rad_s=(0.0, 0.0, yaw_rate_rad_s), thrust_n=f0_n + (f1_n - f0_n) * s)
+
+    return source
+
+
+Waiter = Callable[[], Awaitable[Any]]

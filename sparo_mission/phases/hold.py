@@ -1,0 +1,107 @@
+"""Safe ends: the abort reactions and 'stay perched'. Never drop the vehicle.
+
+  disarm      on the ground: disarm if armed
+  hold_land   in flight, not perched: stop the trajectory, hold where we are, then land (or RTL)
+  stay        perched: zero rates, thrust down to the dwell level; the gripper holds the vehicle
+  pilot       the pilot changed the mode: we already stopped sending; do nothing more
+  lost        link lost: the autopilot's GCS failsafe is in charge; wait for the link briefly
+"""
+from __future__ import annotations
+
+from sparo_mission.phases.base import (
+    PhaseContext, PhaseResult, hold_position, hover_thrust_n, norm, perched_thrust_n, thrust_ramp, ticks, wait_for,
+)
+from sparo_mission.phases.land import land_and_wait
+
+HOLD_SETTLE_S = 3.0
+SETTLED_M_S = 0.2
+STAY_RAMP_S = 1.0
+STAY_DROP_M = 0.10        # as the perch confirm: sag is normal, falling is not
+LINK_WAIT_S = 10.0
+
+
+ON_GROUND_M = 0.15        # below this (and not in air) the vehicle is on the ground: disarm
+ARM_SETTLE_S = 2.0        # an arm command cancelled by the abort may still complete: watch this long
+
+
+def on_ground(ctx: PhaseContext) -> bool:
+    st = ctx.state
+    return not st.in_air and not (st.p_m[2] > ON_GROUND_M)
+
+
+async def _disarm_on_ground(ctx: PhaseContext) -> None:
+    """Disarm, and keep watching briefly: the abort may have cancelled an arm() that the
+    autopilot still carries out a moment later."""
+    async for t in ticks():
+        if ctx.state.armed and on_ground(ctx):
+            await ctx.port.disarm()
+        if t >= ARM_SETTLE_S and not ctx.state.armed:
+            return
+        if t >= 3 * ARM_SETTLE_S:
+            return
+
+
+async def disarm(ctx: PhaseContext) -> PhaseResult:
+    await _disarm_on_ground(ctx)
+    return PhaseResult("ended")
+
+
+async def hold_land(ctx: PhaseContext) -> PhaseResult:
+    st = ctx.state
+    if on_ground(ctx):
+        await _disarm_on_ground(ctx)
+        return PhaseResult("ended")
+    if ctx.streaming and st.mode == "GUIDED":
+        ctx.stream(hold_position(st.p_m, st.yaw_rad))   # stop the trajectory, hold here
+    else:
+        ctx.expect_modes("GUIDED", "BRAKE")
+        ctx.stop_stream()
+        await ctx.port.hold()                             # BRAKE
+    await wait_for(ctx, lambda s: norm(s.v_m_s) < SETTLED_M_S, HOLD_SETTLE_S)
+    rtl = ctx.mission.safety.abort_in_flight == "rtl"
+    if not await land_and_wait(ctx, rtl=rtl):
+        ctx.data.outcome = "failed"
+        ctx.data.reason = (ctx.data.reason + "; " if ctx.data.reason else "") + "not landed in time"
+    return PhaseResult("ended")
+
+
+async def stay(ctx: PhaseContext) -> PhaseResult:
+    """Stay perched: thrust down to the perched level, guarded like the perch confirm.
+
+    We get here when we believe the gripper holds (confirmed perch, failed opening, a detach or
+    retreat that could not move away). If the vehicle starts to sink while the thrust comes
+    down, it was not attached after all: catch it in position control and land instead.
+    """
+    hover = hover_thrust_n(ctx)
+    f_idle = perched_thrust_n(ctx)
+    f_now = ctx.last_thrust_n if ctx.last_thrust_n is not None else hover
+    z0 = ctx.state.p_m[2]
+    ctx.stream(thrust_ramp(f_now, f_idle, STAY_RAMP_S))
+    async for t in ticks():
+        st = ctx.state
+        if z0 - st.p_m[2] > STAY_DROP_M:
+            ctx.stream(hold_position(st.p_m, st.yaw_rad))
+            ctx.event("stay_not_attached", drop_m=z0 - st.p_m[2])
+            ctx.data.outcome = "failed" if ctx.data.outcome == "completed" else ctx.data.outcome
+            return await hold_land(ctx)
+        if t >= STAY_RAMP_S + 0.5:
+            break
+    ctx.event("stay_perched", target=ctx.target.name, thrust_n=f_idle)
+    return PhaseResult("ended")
+
+
+async def pilot(ctx: PhaseContext) -> PhaseResult:
+    ctx.stop_stream()
+    return PhaseResult("ended")
+
+
+async def lost(ctx: PhaseContext) -> PhaseResult:
+    ctx.stop_stream()
+    back = await wait_for(ctx, lambda s: s.link_ok, LINK_WAIT_S)
+    ctx.event("link_back" if back else "link_not_back", mode=ctx.state.mode)
+    return PhaseResult("ended")
+
+
+def run_for(state_name: str):
+    return {"abort.disarm": disarm, "abort.land": hold_land, "abort.stay": stay, "stay": stay,
+            "abort.pilot": pilot, "abort.lost": lost}[state_name]

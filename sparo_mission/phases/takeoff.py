@@ -1,0 +1,34 @@
+"""Takeoff: arm, climb to the start height (autopilot takeoff), then fly to the start point."""
+from __future__ import annotations
+
+from sparo_mission.phases.base import PhaseContext, PhaseResult, hold_position, linear_move, norm, sub, wait_for
+from sparo_mission.types import PositionTarget
+
+TRANSFER_SPEED_M_S = 0.5       # to the start point: slow, it is a straight line in free space
+ARRIVED_M = 0.10
+SETTLED_M_S = 0.10
+
+
+async def run(ctx: PhaseContext) -> PhaseResult:
+    m, port = ctx.mission, ctx.port
+    start = m.start_m
+    timeout_s = m.safety.takeoff_timeout_s
+
+    ctx.expect_modes("GUIDED", "STABILIZE")   # arming happens in the mode the vehicle is in
+    await port.arm()
+    ctx.expect_modes("GUIDED")
+    await port.takeoff(altitude_m=start[2])
+    if not await wait_for(ctx, lambda s: s.p_m[2] >= start[2] - 0.15, timeout_s):
+        return PhaseResult("failed", f"takeoff: did not reach {start[2]:.2f} m in {timeout_s:.0f} s")
+
+    # From here on we stream: hold where we are, switch to following setpoints, then move.
+    st = ctx.state
+    ctx.stream(hold_position(st.p_m, st.yaw_rad))
+    await port.start_guided(PositionTarget(p_m=st.p_m, yaw_rad=st.yaw_rad))
+    source, travel_s = linear_move(st.p_m, start, TRANSFER_SPEED_M_S, st.yaw_rad)
+    ctx.stream(source)
+    ok = await wait_for(ctx, lambda s: norm(sub(s.p_m, start)) < ARRIVED_M and norm(s.v_m_s) < SETTLED_M_S,
+                        travel_s + timeout_s)
+    if not ok:
+        return PhaseResult("failed", "takeoff: did not settle at the start point")
+    return PhaseResult("at_start")

@@ -1,0 +1,95 @@
+"""Yaw-open (SPARO sec. II-B, Fig. 4 "opening"): wind the cable by yawing until the yaw stalls.
+
+Ramp from the perched thrust to a little above hover (base.PRESS_THRUST_FRACTION: the claws must
+stay against the target, sec. II-B) over spool_up_s, then command a constant yaw rate with zero
+roll and pitch rates (rate/thrust target). While the claws wind the cable the vehicle turns;
+once the gripper is fully open the cable is at its end and the yaw stops. The gripper is open
+when the (unwrapped) yaw has stayed unchanged - |yaw rate| < stall_rate - for t_d =
+stall_time_s; t_o is the time from the start of the yaw to the onset of that stall. Guards:
+max_yaw_rad wound, max_time_s elapsed -> not opened.
+
+(A yaw-rate *position* target holding the perched point was tried against the simulator: the
+open claws came off the target just the same and the yaw did not stall, so the paper's
+rate/thrust form stays.)
+
+Yaw is unwrapped: several turns and +-180 deg crossings are normal here.
+"""
+from __future__ import annotations
+
+from sparo_mission.phases.base import (
+    PhaseContext, PhaseResult, YawUnwrapper, now_s, perched_thrust_n, press_thrust_n, thrust_ramp, ticks,
+)
+
+RATE_SPAN_S = 0.1          # yaw rate = yaw change over this span (telemetry at >= 50 Hz)
+MIN_TRAVEL_RAD = 0.2       # the yaw must first have moved: a stall before that is the spin-up
+
+
+class StallDetector:
+    """Feed (t_s, unwrapped yaw); reports the stall onset once the yaw is unchanged for t_d."""
+
+    def __init__(self, stall_rate_rad_s: float, stall_time_s: float, yaw0_rad: float):
+        self.stall_rate = stall_rate_rad_s
+        self.stall_time = stall_time_s
+        self.yaw0 = yaw0_rad
+        self.samples: list[tuple[float, float]] = []
+        self.moved = False
+        self.stall_since: float | None = None
+
+    def update(self, t_s: float, yaw_rad: float) -> float | None:
+        """Returns the stall onset time once the stall has lasted t_d, else None."""
+        self.samples.append((t_s, yaw_rad))
+        while len(self.samples) > 2 and self.samples[1][0] <= t_s - RATE_SPAN_S:
+            self.samples.pop(0)
+        if abs(yaw_rad - self.yaw0) >= MIN_TRAVEL_RAD:
+            self.moved = True
+        t_a, y_a = self.samples[0]
+        if t_s - t_a < RATE_SPAN_S * 0.5:
+            return None
+        rate = (yaw_rad - y_a) / (t_s - t_a)
+        if self.moved and abs(rate) < self.stall_rate:
+            if self.stall_since is None:
+                self.stall_since = t_a          # unchanged since the start of the span
+            if t_s - self.stall_since >= self.stall_time:
+                return self.stall_since
+        else:
+            self.stall_since = None
+        return None
+
+
+async def run(ctx: PhaseContext) -> PhaseResult:
+    m, data, target = ctx.mission, ctx.data, ctx.target
+    r = m.release
+    hover = press_thrust_n(ctx)          # a little above hover: keep the claws on the target
+    f_dwell = perched_thrust_n(ctx)
+
+    ctx.stream(thrust_ramp(f_dwell, hover, r.spool_up_s))
+    async for t in ticks():
+        if t >= r.spool_up_s:
+            break
+
+    unwrap = YawUnwrapper(ctx.state.yaw_rad)
+    yaw0 = unwrap.value_rad
+    detector = StallDetector(r.stall_rate_rad_s, r.stall_time_s, yaw0)
+    ctx.stream(thrust_ramp(hover, hover, 0.0, yaw_rate_rad_s=r.yaw_rate_rad_s))
+    t_start = now_s()
+    ctx.event("yaw_start", target=target.name, yaw_rate_rad_s=r.yaw_rate_rad_s, yaw0_rad=yaw0)
+    async for _ in ticks():
+        t = now_s() - t_start
+        yaw = unwrap.update(ctx.state.yaw_rad)
+        wound = abs(yaw - yaw0)
+        onset = detector.update(t, yaw)
+        if onset is not None:
+            ctx.stream(thrust_ramp(hover, hover, 0.0))      # stop yawing, keep pressing
+            data.t_open_s = onset
+            data.yaw_unwrapped_rad = yaw
+            ctx.event("opened", target=target.name, t_open_s=onset, yaw_wound_rad=wound,
+                      stall_time_s=r.stall_time_s)
+            return PhaseResult("opened")
+        if wound > r.max_yaw_rad or t > r.max_time_s:
+            ctx.stream(thrust_ramp(hover, hover, 0.0))
+            why = (f"wound {wound:.2f} rad > max_yaw_rad {r.max_yaw_rad:.2f}" if wound > r.max_yaw_rad
+                   else f"no stall within max_time_s {r.max_time_s:.1f} s")
+            ctx.event("not_opened", target=target.name, reason=why, yaw_wound_rad=wound, elapsed_s=t)
+            data.outcome, data.reason = "failed", f"gripper did not open: {why}"
+            return PhaseResult("not_opened", data.reason)
+    raise AssertionError("unreachable")

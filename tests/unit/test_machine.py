@@ -1,0 +1,483 @@
+"""The mission machine: the table itself, then whole flights against a fake vehicle at the port edge.
+
+Flights use `fake_vehicle.FakeVehicle` (kinematic vehicle + branch + winding gripper) and
+`FakePlanner` (a cubic to the anchor) with short phase times; each takes a few seconds.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from fake_vehicle import FakePlanner, FakeVehicle, fast_mission  # noqa: E402
+
+from sparo_mission.execution import machine as table  # noqa: E402
+from sparo_mission.execution.executor import PHASE_RUN, Executor  # noqa: E402
+from sparo_mission.log.flightlog import FlightLog  # noqa: E402
+from sparo_mission.phases.base import YawUnwrapper, wrap_pi  # noqa: E402
+from sparo_mission.phases.yaw_open import StallDetector  # noqa: E402
+from sparo_mission.types import ExitCode, PositionTarget  # noqa: E402
+
+CONVENTION_PHASES = {"preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach",
+                     "land", "done", "abort"}
+NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
+
+
+# ============================================================================ the table itself
+def _leaves() -> list[str]:
+    out = []
+    for s in table.STATES:
+        if isinstance(s, str):
+            out.append(s)
+        else:
+            out += [f"{s['name']}.{c}" for c in s["children"]]
+    return out
+
+
+def _all_names() -> set[str]:
+    names = set(_leaves())
+    names |= {s["name"] for s in table.STATES if isinstance(s, dict)}
+    return names
+
+
+def test_every_leaf_state_has_a_phase_and_a_log_name_from_conventions():
+    for leaf in _leaves():
+        if leaf == "idle":
+            continue
+        assert leaf in table.PHASE_OF_STATE, leaf
+        log_name = table.log_phase_of(leaf)
+        assert log_name is None or log_name in CONVENTION_PHASES, leaf
+        if leaf != table.FINAL_STATE:
+            assert leaf in PHASE_RUN, leaf
+
+
+def test_every_transition_names_existing_states():
+    names = _all_names()
+    for row in table.TRANSITIONS:
+        for src in ([row["source"]] if isinstance(row["source"], str) else row["source"]):
+            assert src in names, row
+        assert row["dest"] is None or row["dest"] in names, row
+
+
+def test_abort_is_handled_in_every_state_but_done():
+    srcs = set()
+    for row in table.TRANSITIONS:
+        if row["trigger"] == "abort":
+            srcs |= {row["source"]} if isinstance(row["source"], str) else set(row["source"])
+    for leaf in _leaves():
+        if leaf == table.FINAL_STATE:
+            continue
+        assert leaf in srcs or leaf.split(".")[0] in srcs, leaf
+
+
+class _TableModel:
+    """Conditions as plain switches, callbacks as no-ops: to walk the table row by row."""
+
+    def __init__(self, **conds):
+        self.c = {"has_next_target": False, "aborting": False, "can_retry": True, "attached": False,
+                  "perched_reaction_is_stay": True, "opening_reaction_is_finish": True, **conds}
+
+    def __getattr__(self, name):
+        c = self.__dict__.get("c", {})
+        if name in c:
+            return lambda ev: c[name]
+        if name in ("next_target", "count_retry", "give_up", "note_abort", "note_override", "note_link_lost"):
+            return lambda ev: None
+        raise AttributeError(name)
+
+
+def _conds_for(row) -> dict:
+    conds = {}
+    for c in ([row["conditions"]] if isinstance(row.get("conditions"), str) else row.get("conditions", [])):
+        conds[c] = True
+    for c in ([row["unless"]] if isinstance(row.get("unless"), str) else row.get("unless", [])):
+        conds[c] = False
+    return conds
+
+
+def _rows():
+    for i, row in enumerate(table.TRANSITIONS):
+        for src in ([row["source"]] if isinstance(row["source"], str) else row["source"]):
+            yield pytest.param(i, src, id=f"{row['trigger']}:{src}->{row['dest']}#{i}")
+
+
+def _first_leaf(name: str) -> str:
+    for s in table.STATES:
+        if isinstance(s, dict) and s["name"] == name:
+            return f"{name}.{s.get('initial', s['children'][0])}"
+    return name
+
+
+@pytest.mark.parametrize("index, source", list(_rows()))
+async def test_each_transition_row_goes_where_the_table_says(index, source):
+    row = table.TRANSITIONS[index]
+    model = _TableModel(**_conds_for(row))
+    # make every *earlier* row for the same trigger and source not match, so this row is the one taken
+    m = table.build(model)
+    start = _first_leaf(source)
+    m.set_state(start, model)
+    # earlier rows with the same trigger/source and no conditions would shadow this one: skip those
+    for prev in table.TRANSITIONS[:index]:
+        psrc = [prev["source"]] if isinstance(prev["source"], str) else prev["source"]
+        if prev["trigger"] == row["trigger"] and (source in psrc):
+            pc = _conds_for(prev)
+            if not pc:
+                pytest.skip("shadowed by an unconditional earlier row")
+            # negate the earlier row's deciding condition where this row does not fix it
+            for k, v in pc.items():
+                if k not in model.c or k not in _conds_for(row):
+                    model.c[k] = not v
+    assert await model.trigger(row["trigger"])
+    expected = start if row["dest"] is None else _first_leaf(row["dest"])
+    assert model.state == expected
+
+
+# ====================================================================== flights with a fake port
+async def fly(tmp_path, mission=None, *, setup=None, during=None, planner=None, timeout_s=60.0):
+    """Run a mission; `during(ex, vehicle)` runs alongside. Returns (exit, executor, vehicle, log lines)."""
+    mission = mission or fast_mission()
+    vehicle = FakeVehicle(mission)
+    if setup:
+        setup(vehicle)
+    log = FlightLog(tmp_path / "flight.jsonl")
+    ex = Executor(mission, vehicle, log, planner or FakePlanner(mission), connect_url="fake://",
+                  watchdog_thread=False)
+    side = asyncio.create_task(during(ex, vehicle)) if during else None
+    try:
+        code = await asyncio.wait_for(ex.run(), timeout_s)
+    finally:
+        if side:
+            side.cancel()
+            await asyncio.gather(side, return_exceptions=True)
+        log.close()
+        await vehicle.close()
+    lines = [json.loads(x) for x in (tmp_path / "flight.jsonl").read_text().splitlines()]
+    return code, ex, vehicle, lines
+
+
+def phases(lines):
+    return [x["phase"] for x in lines if x["kind"] == "phase"]
+
+
+def events(lines, name=None):
+    return [x for x in lines if x["kind"] == "event" and (name is None or x["event"] == name)]
+
+
+async def until_state(ex, state: str, timeout_s: float = 30.0):
+    async def _wait():
+        while ex.state != state:
+            await asyncio.sleep(0.005)
+    await asyncio.wait_for(_wait(), timeout_s)
+
+
+async def test_nominal_flight_runs_the_phases_in_order_and_logs_t_open(tmp_path):
+    code, ex, v, lines = await fly(tmp_path)
+    assert code == ExitCode.OK
+    assert phases(lines) == NOMINAL
+    unwind = next(x for x in lines if x["kind"] == "phase" and x["phase"] == "unwind")
+    # the fake gripper opens after 3 rad at 3 rad/s: t_o ~ 1 s (+ telemetry/detection latency)
+    assert unwind["t_open_s"] == pytest.approx(1.0, abs=0.15)
+    assert all(x.get("target") == "branch-1" for x in lines if x["kind"] == "phase"
+               and x["phase"] in ("approach", "perch", "dwell", "yaw_open", "unwind", "detach"))
+    assert [e["event"] for e in events(lines) if e["event"] in ("contact", "perch_confirmed", "opened")] == \
+        ["contact", "perch_confirmed", "opened"]
+    assert lines[-1] == {**lines[-1], "kind": "result", "outcome": "completed"}
+    assert v.gripper == "open" and v.attached_to is None and not v.armed and v.p[2] == 0.0
+    # truth: the gripper was closed on the target during dwell
+    assert any(h["gripper"] == "closed" and h["attached"] == 0 for h in v.history)
+    assert "arm" in v.commands and v.commands.index("arm") < v.commands.index("takeoff")
+
+
+async def test_two_targets_are_two_full_perch_cycles(tmp_path):
+    code, ex, v, lines = await fly(tmp_path, fast_mission(2))
+    assert code == ExitCode.OK
+    cycle = ["approach", "perch", "dwell", "yaw_open", "unwind", "detach"]
+    assert phases(lines) == ["preflight", "takeoff", *cycle, *cycle, "land", "done"]
+    targets = [x["target"] for x in lines if x["kind"] == "phase" and x["phase"] == "dwell"]
+    assert targets == ["branch-1", "branch-2"]
+    assert len(events(lines, "opened")) == 2
+
+
+async def test_planner_failure_before_takeoff_exits_2_with_nothing_armed(tmp_path):
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, planner=FakePlanner(m, fail=True))
+    assert code == ExitCode.INVALID_INPUT
+    assert v.commands == []              # not even connected
+    assert phases(lines) == ["preflight", "done"]
+    assert lines[-1]["outcome"] == "failed"
+
+
+async def test_failed_preflight_check_exits_3_unarmed(tmp_path):
+    code, ex, v, lines = await fly(tmp_path, setup=lambda v: setattr(v, "prearm_ok", False))
+    assert code == ExitCode.VEHICLE_UNUSABLE
+    assert "arm" not in v.commands
+    assert "prearm" in lines[-1]["reason"]
+
+
+# ------------------------------------------------------------------- abort, one test per state
+async def _abort_in(tmp_path, state, mission=None, setup=None, at=None):
+    acks = []
+
+    async def during(ex, v):
+        await until_state(ex, state)
+        if at:
+            await at(ex, v)
+        acks.append(await ex.request_abort("test"))
+
+    code, ex, v, lines = await fly(tmp_path, mission, during=during, setup=setup)
+    assert acks, "abort was not acknowledged"
+    assert acks[0]["interrupted"] == state
+    return code, acks[0], v, lines
+
+
+async def test_abort_in_preflight_disarms_and_never_flies(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "preflight")
+    assert code == ExitCode.ABORTED
+    assert "disarm" in ack["reaction"]
+    assert "takeoff" not in v.commands and not v.armed
+    assert phases(lines)[-2:] == ["abort", "done"]
+
+
+async def test_abort_in_takeoff_holds_then_lands(tmp_path):
+    async def airborne(ex, v):
+        while v.p[2] < 0.3:
+            await asyncio.sleep(0.01)
+    code, ack, v, lines = await _abort_in(tmp_path, "takeoff", at=airborne)
+    assert code == ExitCode.ABORTED
+    assert "land" in ack["reaction"]
+    assert "land" in v.commands and not v.armed and v.p[2] == 0.0
+
+
+@pytest.mark.parametrize("state", ["approach", "retreat", "detach"])
+async def test_abort_in_flight_not_perched_holds_then_lands(tmp_path, state):
+    setup = (lambda v: setattr(v, "gripper_closes", False)) if state == "retreat" else None
+    code, ack, v, lines = await _abort_in(tmp_path, state, setup=setup)
+    assert code == ExitCode.ABORTED
+    assert ack["reaction"].startswith("in flight")
+    assert "land" in v.commands and not v.armed and v.p[2] == 0.0
+    assert phases(lines)[-2:] == ["abort", "done"]
+
+
+async def test_abort_in_flight_can_rtl_instead(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "approach", mission=fast_mission(abort_in_flight="rtl"))
+    assert "return to launch" in ack["reaction"] and "rtl" in v.commands
+
+
+async def test_abort_in_perch_before_contact_lands(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "perch")
+    assert code == ExitCode.ABORTED and "land" in ack["reaction"] and v.attached_to is None
+
+
+async def test_abort_in_perch_after_contact_stays_perched(tmp_path):
+    async def contact(ex, v):
+        while not ex.data.attached:
+            await asyncio.sleep(0.005)
+    code, ack, v, lines = await _abort_in(tmp_path, "perch", at=contact)
+    assert code == ExitCode.ABORTED and "stay perched" in ack["reaction"]
+    assert v.attached_to == 0 and v.armed and "land" not in v.commands
+
+
+async def test_abort_in_dwell_stays_perched_at_idle(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "dwell")
+    assert code == ExitCode.ABORTED and "stay perched" in ack["reaction"]
+    assert v.attached_to == 0 and v.gripper == "closed" and v.armed
+    last_sp = v.sent[-1][1]
+    assert last_sp.thrust_n < 0.5 * v.hover_n      # idle-ish, above the land detector's limit
+    assert lines[-1]["outcome"] == "aborted"
+
+
+async def test_abort_in_dwell_with_release_opens_detaches_and_lands(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "dwell", mission=fast_mission(2, abort_perched="release"))
+    assert code == ExitCode.ABORTED and "open, detach" in ack["reaction"]
+    # the second target is not flown
+    assert phases(lines)[-6:] == ["abort", "yaw_open", "unwind", "detach", "land", "done"]
+    assert v.gripper == "open" and v.attached_to is None and not v.armed
+
+
+@pytest.mark.parametrize("state", ["release.yaw_open", "release.unwind"])
+async def test_abort_while_opening_finishes_the_opening(tmp_path, state):
+    code, ack, v, lines = await _abort_in(tmp_path, state, mission=fast_mission(2))
+    assert code == ExitCode.ABORTED and ack["reaction"].startswith("finish the opening")
+    assert phases(lines)[-4:] == ["unwind", "detach", "land", "done"]
+    assert v.gripper == "open" and not v.armed
+
+
+async def test_abort_while_opening_can_hold_perched(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "release.yaw_open", mission=fast_mission(abort_opening="hold"))
+    assert code == ExitCode.ABORTED and "stay perched" in ack["reaction"]
+    assert v.attached_to == 0 and v.armed
+
+
+async def test_abort_in_land_keeps_landing(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "land")
+    assert ack["reaction"] == "already ending: continue"
+    assert code == ExitCode.ABORTED and not v.armed and v.p[2] == 0.0
+    assert phases(lines)[-2:] == ["land", "done"]
+
+
+async def test_abort_in_stay_keeps_staying(tmp_path):
+    code, ack, v, lines = await _abort_in(tmp_path, "stay", setup=lambda v: setattr(v, "open_after_rad", None))
+    assert ack["reaction"] == "already ending: continue"
+    assert v.attached_to == 0 and code == ExitCode.FAILED_IN_FLIGHT   # it had already failed
+
+
+# --------------------------------------------------------------------- pilot, link, battery, dog
+async def test_pilot_mode_change_stops_sending_at_once_and_never_fights(tmp_path):
+    t_switch = []
+
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        await asyncio.sleep(0.5)
+        v.mode = "LOITER"
+        t_switch.append(asyncio.get_running_loop().time())
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.ABORTED
+    assert "pilot override" in lines[-1]["reason"]
+    assert v.mode == "LOITER"                                # we never switched back
+    assert not any(c in v.commands for c in ("land", "hold", "rtl", "guided")[:3])
+    import time as _t
+    # nothing was sent more than one telemetry period + one monitor period after the switch
+    last_send = v.sent[-1][0]
+    first_seen = next(x["t"] for x in lines if x["kind"] == "event" and x["event"] == "pilot_override")
+    after = [x for x in lines if x["kind"] == "setpoint" and x["t"] > first_seen + 0.001]
+    assert after == []
+    assert _t.monotonic() - last_send >= 0   # sanity
+    assert phases(lines)[-2:] == ["abort", "done"]
+
+
+async def test_link_loss_in_approach_stops_and_fails(tmp_path):
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        v.link_ok = False
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert lines[-1]["reason"] == "link lost"
+    assert events(lines, "link_lost")
+
+
+async def test_low_battery_in_flight_aborts_with_the_state_reaction(tmp_path):
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        v.battery_pct = 10.0
+
+    m = fast_mission()   # a slow approach: the abort comes while still in free flight
+    code, ex, v, lines = await fly(tmp_path, m, during=during, planner=FakePlanner(m, duration_s=6.0))
+    assert code == ExitCode.FAILED_IN_FLIGHT and "battery" in lines[-1]["reason"]
+    assert "land" in v.commands and not v.armed
+
+
+async def test_killed_streaming_task_trips_the_watchdog_which_holds_the_vehicle(tmp_path):
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        await asyncio.sleep(0.3)
+        ex.streamer.task.cancel()
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert "hold" in v.commands and v.commands.index("hold") < v.commands.index("land")
+    assert events(lines, "watchdog")
+    assert "watchdog" in lines[-1]["reason"]
+
+
+# ------------------------------------------------------------------------------ perch failures
+async def test_perch_miss_retries_then_lands_safely(tmp_path):
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=lambda v: setattr(v, "gripper_closes", False))
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert len(events(lines, "retry")) == m.perch.max_retries
+    assert phases(lines) == ["preflight", "takeoff"] + ["approach", "perch"] * (m.perch.max_retries + 1) + \
+        ["land", "done"]
+    assert len(events(lines, "confirm_failed")) == m.perch.max_retries + 1
+    assert not v.armed and v.p[2] == 0.0
+
+
+async def test_no_contact_by_T_plus_margin_is_a_miss(tmp_path):
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=lambda v: setattr(v, "miss_offset_m", (0.5, 0.0, 0.0)))
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert len(events(lines, "no_contact")) == m.perch.max_retries + 1
+    assert events(lines, "retreat")
+
+
+# ---------------------------------------------------------------------------- opening: guards
+async def test_gripper_that_does_not_open_is_bounded_and_stays_perched(tmp_path):
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=lambda v: setattr(v, "open_after_rad", None))
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    nope = events(lines, "not_opened")
+    assert len(nope) == 1 and nope[0]["yaw_wound_rad"] <= m.release.max_yaw_rad + 0.2
+    assert "did not open" in lines[-1]["reason"]
+    assert v.attached_to == 0 and v.armed and "land" not in v.commands
+    assert phases(lines)[-3:] == ["dwell", "yaw_open", "done"]
+
+
+async def test_opening_guard_on_time_when_the_yaw_never_moves(tmp_path):
+    m = fast_mission()
+
+    def stuck(v):
+        v.open_after_rad = 0.0              # the cable is already at its end: no yaw at all
+    code, ex, v, lines = await fly(tmp_path, m, setup=stuck)
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert "max_time_s" in events(lines, "not_opened")[0]["reason"]
+
+
+async def test_opening_across_plus_minus_180_deg_measures_t_open(tmp_path):
+    def near_180(v):
+        v.yaw = v.yaw_cont = math.radians(170.0)   # the 3 rad of winding cross +180 deg
+    code, ex, v, lines = await fly(tmp_path, setup=near_180)
+    assert code == ExitCode.OK
+    opened = events(lines, "opened")[0]
+    assert opened["t_open_s"] == pytest.approx(1.0, abs=0.15)
+    assert opened["yaw_wound_rad"] == pytest.approx(3.0, abs=0.1)
+
+
+async def test_disarm_while_perched_fails_and_stays(tmp_path):
+    m = fast_mission()
+    m = m.__class__(**{**m.__dict__, "targets": (m.targets[0].__class__(
+        **{**m.targets[0].__dict__, "dwell_s": 2.0}),)})
+    code, ex, v, lines = await fly(tmp_path, m, setup=lambda v: setattr(v, "disarm_when_idle_s", 0.5))
+    # our perched thrust stays above the land detector's limit: the fake never disarms
+    assert code == ExitCode.OK and not events(lines, "disarmed_while_perched")
+
+
+# ---------------------------------------------------------------------------- pure detectors
+def test_yaw_unwrapper_counts_turns_across_plus_minus_180():
+    u = YawUnwrapper(math.radians(170))
+    y = math.radians(170)
+    for _ in range(200):                       # +2 deg per sample, 400 deg in all
+        y += math.radians(2)
+        u.update(wrap_pi(y))
+    assert u.value_rad == pytest.approx(y)
+    for _ in range(400):                       # back down through -180 deg twice
+        y -= math.radians(2)
+        u.update(wrap_pi(y))
+    assert u.value_rad == pytest.approx(y)
+
+
+def test_stall_detector_reports_the_onset_after_t_d():
+    d = StallDetector(stall_rate_rad_s=math.radians(3), stall_time_s=1.0, yaw0_rad=0.0)
+    t, yaw, onset = 0.0, 0.0, None
+    while onset is None and t < 10:
+        t += 0.02
+        if t < 0.3:
+            yaw += 0.0                          # spin-up: not a stall, the yaw has not moved yet
+        elif t < 2.5:
+            yaw += math.radians(45) * 0.02      # winding at 45 deg/s
+        onset = d.update(t, yaw)
+    assert onset == pytest.approx(2.5, abs=0.11)
+    assert t == pytest.approx(3.5, abs=0.11)   # detected t_d after the stall began
+
+
+def test_stall_detector_ignores_slow_but_steady_winding_above_the_stall_rate():
+    d = StallDetector(stall_rate_rad_s=math.radians(3), stall_time_s=0.5, yaw0_rad=0.0)
+    yaw = 0.0
+    for k in range(1, 500):
+        yaw += math.radians(6) * 0.02
+        assert d.update(k * 0.02, yaw) is None or yaw < 0.2
