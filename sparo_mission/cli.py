@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
@@ -79,14 +80,32 @@ def cmd_run(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
     from sparo_mission import app
 
-    return asyncio.run(app.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir())))
+    return asyncio.run(app.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
+                                       configure_parameters=args.configure_params))
+
+
+def dry_run_options(args: argparse.Namespace) -> dict:
+    """The vehicle keywords of `app.dry_run` from the arguments; `--arducopter` defaults to
+    $ARDUCOPTER with `--vehicle arducopter`. Raises MissionError (exit 2) naming the problem."""
+    from sparo_mission import app
+
+    arducopter = args.arducopter
+    if arducopter is None and args.vehicle == "arducopter":
+        arducopter = os.environ.get("ARDUCOPTER") or None
+    opts = {"vehicle": args.vehicle, "arducopter": arducopter, "sitl_script": args.sitl_script,
+            "speedup": args.speedup}
+    problem = app.dry_run_arguments_problem(**opts)
+    if problem:
+        raise MissionError([problem])
+    return opts
 
 
 def cmd_dry_run(args: argparse.Namespace) -> int:
+    opts = dry_run_options(args)        # argument errors first: nothing is started
     mission = _load_mission(args.mission)
     from sparo_mission import app
 
-    return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir())))
+    return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
 
 
 def cmd_abort(args: argparse.Namespace) -> int:
@@ -98,7 +117,7 @@ def cmd_abort(args: argparse.Namespace) -> int:
 def cmd_status(args: argparse.Namespace) -> int:
     from sparo_mission import app
 
-    return asyncio.run(app.print_status())
+    return asyncio.run(app.print_status(as_json=args.json))
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -134,17 +153,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mission")
     p.add_argument("--connect", required=True, metavar="URL", help="MAVSDK URL, e.g. serial:///dev/ttyACM0:921600")
     p.add_argument("--log-dir", metavar="DIR")
+    p.add_argument("--configure-params", action="store_true",
+                   help="set the vehicle's parameters that differ from what sparo-mission requires "
+                        "(default: a difference fails preflight, exit 3, naming each parameter)")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim)")
+    p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim), "
+                                       "or real ArduCopter SITL over our physics")
     p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
     p.add_argument("--log-dir", metavar="DIR")
+    p.add_argument("--vehicle", choices=("sim", "arducopter"), default="sim",
+                   help="sim: our emulated autopilot (default); arducopter: the ArduCopter SITL binary "
+                        "of --arducopter with --model JSON over sparo-sim's physics")
+    p.add_argument("--arducopter", metavar="PATH", help="ArduCopter SITL binary (default: $ARDUCOPTER)")
+    p.add_argument("--sitl-script", metavar="PATH",
+                   help="the start script (default: sitl/run_arducopter_json.sh of the source tree)")
+    p.add_argument("--speedup", type=float, metavar="K",
+                   help="ArduCopter SITL's --speedup (its estimator needs ~40 s of simulated time)")
     p.set_defaults(func=cmd_dry_run)
 
     p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")
     p.set_defaults(func=cmd_abort)
 
     p = sub.add_parser("status", help="print the running mission's state once")
+    p.add_argument("--json", action="store_true", help="print the raw status object (one JSON line)")
     p.set_defaults(func=cmd_status)
 
     p = sub.add_parser("report", help="turn a flight log into a PNG + HTML report (Figs. 11/12 style)")

@@ -178,14 +178,14 @@ class Autopilot:
         self.last_target = target
         return target if self.armed else None
 
-    def motors_output(self, dt_s: float, motor_fractions, target) -> None:
+    def motors_output(self, dt_s: float, motor_fractions, target, throttle_lower: bool | None = None) -> None:
         self.last_motor_fractions = tuple(motor_fractions)
         if not self.armed:
             self.land_detector.reset()
             return
         if not self.land_complete and target is not None and not self.mode.is_taking_off():
             if self.land_detector.update(dt_s, self.state, motor_fractions, target, self.hover_thrust,
-                                         self.mode.has_manual_throttle):
+                                         self.mode.has_manual_throttle, throttle_lower):
                 self.set_land_complete(True)
         self.auto_disarm_check(dt_s)
 

@@ -339,6 +339,15 @@ class CopterController:
             return [0.0] * self._n
         return out
 
+    @property
+    def limit_throttle_lower(self) -> bool:
+        """AP_Motors ``limit.throttle_lower`` of the last mix: the throttle demand was at (or below) zero.
+
+        ArduCopter's land detector reads this flag, not the motor outputs: on the ground the rate
+        controller may still drive some motors above idle (a body rocking on its feet) while the
+        throttle demand sits at its lower limit."""
+        return self._limit_thr_lower
+
     def _update(self, dt_s: float, state, target: ControlTarget) -> list[float]:
         p = self.params
         kind = "att" if target.is_attitude_level else "pos"

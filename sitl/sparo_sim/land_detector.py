@@ -1,7 +1,8 @@
 """ArduCopter's land detector (``ArduCopter/land_detector.cpp``), on the simulated sensors.
 
 ArduCopter declares "landed" when, for LAND_DETECTOR_TRIGGER_SEC (1 s) without a break:
-- the motors are at their lower limit (``motors->limit.throttle_lower``),
+- the motors are at their lower limit (``motors->limit.throttle_lower``: the throttle demand is at
+  zero; the controller's flag when given, else the average motor output under 15 % of hover),
 - the throttle mix is at its minimum, which in autopilot modes needs a *descent to be demanded*
   (``pos_control->get_vel_desired_cms().z < 0``) and no lean request over 15 deg,
 - the 1 Hz low-passed earth-frame acceleration (accelerometer rotated to NED, plus gravity) is
@@ -65,7 +66,7 @@ class LandDetector:
         self.count_s = 0.0
 
     def update(self, dt_s: float, state, motor_fractions, target, hover_thrust_fraction: float,
-               manual_throttle: bool) -> bool:
+               manual_throttle: bool, throttle_lower: bool | None = None) -> bool:
         """Advance by dt; True once the landed criteria have held for the trigger time."""
         r = quat_to_rotmat(tuple(state.quat_wxyz))
         accel_ef = rot_apply(r, tuple(state.specific_force_frd_m_s2))
@@ -75,7 +76,13 @@ class LandDetector:
             self.accel_filt_ned[i] += alpha * (accel_ef[i] - self.accel_filt_ned[i])
 
         collective = sum(motor_fractions) / max(len(motor_fractions), 1)
-        motor_at_lower_limit = collective <= LOWER_LIMIT_OF_HOVER * hover_thrust_fraction
+        if throttle_lower is None:  # no controller flag at hand: the average output near minimum
+            motor_at_lower_limit = collective <= LOWER_LIMIT_OF_HOVER * hover_thrust_fraction
+        else:
+            # ArduCopter: motors->limit.throttle_lower, i.e. the throttle *demand* is at its lower
+            # limit. The roll/pitch/yaw outputs of a body rocking on its feet after touchdown keep
+            # some motors above idle (the average output never gets near minimum); they do not count.
+            motor_at_lower_limit = throttle_lower
         if manual_throttle:
             throttle_mix_at_min = True  # the pilot's throttle is at zero whenever the motors are at the limit
         else:

@@ -15,7 +15,7 @@ altitude, STABILIZE holds hover thrust in the air and zero throttle on the groun
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from sparo_sim.controller import ControlTarget, sqrt_controller
 from sparo_sim.rigid_body import GRAVITY_M_S2, quat_from_euler, quat_to_euler, wrap_pi
@@ -66,6 +66,7 @@ class KinematicReference:
 
     pos: list[float]
     vel: list[float]
+    accel: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # of the last step
 
     @classmethod
     def at(cls, pos: Vec3) -> "KinematicReference":
@@ -93,6 +94,7 @@ class KinematicReference:
             accel[i] = dv / dt_s if dt_s > 0 else 0.0
             self.vel[i] += dv
             self.pos[i] += self.vel[i] * dt_s
+        self.accel = accel
         return tuple(self.pos), tuple(self.vel)
 
 
@@ -467,7 +469,10 @@ class GuidedMode(Mode):
         pos, vel = self.ref.step_towards(self.goal, dt_s, **self.wp_limits())
         if not self.takeoff_complete and abs(self.ap.state.pos_ned_m[2] - self.goal[2]) < TAKEOFF_REACHED_M:
             self.takeoff_complete = True
-        return self._target(pos, vel, (0.0, 0.0, 0.0), dt_s)
+        # The shaped acceleration is fed forward, as ArduCopter's takeoff does (input_pos_vel_accel_z
+        # on the kinematic target): without it the vehicle lagged the reference by ~0.3 s on the
+        # climb and overshot a 1.5 m takeoff by ~0.27 m.
+        return self._target(pos, vel, tuple(self.ref.accel), dt_s)
 
     def run_angle(self, dt_s):
         if self.timed_out():

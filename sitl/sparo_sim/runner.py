@@ -105,7 +105,8 @@ class Simulator:
             self.controller.reset()
         else:
             self.motor_fractions = tuple(self.controller.update(self.dt_s, state, target))
-        ap.motors_output(self.dt_s, self.motor_fractions, target)
+        ap.motors_output(self.dt_s, self.motor_fractions, target,
+                         None if target is None else self.controller.limit_throttle_lower)
         ph.step(self.dt_s, self.motor_fractions)
         self.steps += 1
         if self.truth is not None and self.steps % TRUTH_POLL_EVERY_STEPS == 0:

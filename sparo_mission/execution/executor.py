@@ -54,6 +54,9 @@ PHASE_RUN: dict[str, Callable[[Any], Any]] = {
 # phases whose log line names the target
 _TARGET_STATES = {"approach", "perch", "retreat", "dwell", "release.yaw_open", "release.unwind", "detach", "stay"}
 
+# events written to the log but not shown to the operator (echo, live status)
+_QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
+
 MONITOR_PERIOD_S = 0.02
 TELEMETRY_POLL_S = 0.01
 LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartbeat timeout
@@ -201,7 +204,8 @@ class Executor:
     def __init__(self, mission: Mission, port: Any, log: Any, planner: Any, *,
                  connect_url: str | None = None, connect_timeout_s: float = 30.0,
                  echo: Callable[[str], None] | None = None, rate_hz: float = 100.0,
-                 watchdog_thread: bool = True, configure_parameters: bool = False):
+                 watchdog_thread: bool = True, configure_parameters: bool = False,
+                 observer: Any = None, on_end: Callable[[], None] | None = None):
         self.mission = mission
         self.port = port
         self.log = log
@@ -211,6 +215,12 @@ class Executor:
         # dry run: bring the simulated vehicle's parameters to the required values before the checks
         self.configure_parameters = configure_parameters
         self.echo = echo
+        # live status (duck-typed: on_phase(name, target=None, **fields), on_event(name, **fields),
+        # e.g. sparo_mission.status.StatusView); told every phase line and every shown event
+        self.observer = observer
+        # called once after the stream has stopped, before the result line (the last line of the
+        # log): the app logs the link capture there
+        self.on_end = on_end
         self.data = MissionData()
         self.last_abort: dict[str, Any] | None = None
         self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log)
@@ -267,6 +277,11 @@ class Executor:
         stats = self.streamer.stats()
         self.event("stream_stats", sent=stats.sent, skipped=stats.skipped_ticks,
                    period_p50_s=stats.period_p50_s, period_p99_s=stats.period_p99_s, max_gap_s=stats.max_gap_s)
+        if self.on_end is not None:
+            try:
+                self.on_end()
+            except Exception:  # noqa: BLE001 - the result line must be written
+                _log.exception("on_end failed")
         self.log.result(self.data.outcome, self.data.reason or self.data.outcome)
         return self.exit_code()
 
@@ -333,8 +348,19 @@ class Executor:
         if "t_s" in fields:              # FlightLog.write's own keyword (the line's time)
             fields["at_s"] = fields.pop("t_s")
         self.log.event(event, **fields)
-        if self.echo is not None and event not in ("preflight_check", "plan", "stream_stats", "parameter_set"):
+        if event in _QUIET_EVENTS:
+            return
+        self._observe("on_event", event, **fields)
+        if self.echo is not None:
             self.echo(f"{self.log.now_s():7.2f}  event  {event}" + _brief(fields))
+
+    def _observe(self, method: str, name: str, **fields: Any) -> None:
+        if self.observer is None:
+            return
+        try:
+            getattr(self.observer, method)(name, t_s=self.log.now_s(), **fields)
+        except Exception:  # noqa: BLE001 - a status display must never take the flight down
+            _log.exception("status observer %s(%s) failed", method, name)
 
     # ------------------------------------------------------------------------ machine callbacks
     async def _on_enter(self, name: str, ev) -> None:
@@ -358,6 +384,7 @@ class Executor:
 
     def _log_phase(self, log_name: str, fields: dict[str, Any]) -> None:
         self.log.phase(log_name, **fields)
+        self._observe("on_phase", log_name, **fields)
         self.phases_seen.append(log_name)
         if self.echo is not None:
             self.echo(f"{self.log.now_s():7.2f}  phase  {log_name}" + _brief(fields))

@@ -113,6 +113,10 @@ class ReleaseSettings:
     stall_time_s: float = 1.0                  # t_d: yaw unchanged this long -> gripper open
     stall_rate_rad_s: float = math.radians(3.0)  # "unchanged": |yaw rate| below this
     max_yaw_rad: float = math.radians(540.0)   # guard: never wind further than this
+    # Full winding of the cable (360 deg with the pulley): a stall further than the tolerance from
+    # it is not the hard stop of a fully open gripper but a jam (a rotor against the target).
+    expected_yaw_rad: float = math.radians(360.0)
+    yaw_tolerance_rad: float = math.radians(30.0)
     max_time_s: float = 20.0                   # guard: give up opening after this
     spool_up_s: float = 1.5                    # ramp to hover thrust before yawing
     detach_descent_m: float = 0.8              # descend this far below the anchor to clear it

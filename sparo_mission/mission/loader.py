@@ -146,7 +146,9 @@ def _build(data: dict[str, Any], source: str) -> cfg.Mission:
     perch = pick(pe, cfg.PerchSettings)
     release = pick(r, cfg.ReleaseSettings, {"yaw_rate_deg_s": ("yaw_rate_rad_s", rad),
                                            "stall_rate_deg_s": ("stall_rate_rad_s", rad),
-                                           "max_yaw_deg": ("max_yaw_rad", rad)})
+                                           "max_yaw_deg": ("max_yaw_rad", rad),
+                                           "expected_yaw_deg": ("expected_yaw_rad", rad),
+                                           "yaw_tolerance_deg": ("yaw_tolerance_rad", rad)})
     safety = pick(s, cfg.SafetySettings)
     targets = tuple(
         cfg.Target(name=t["name"], anchor_m=_vec(t["anchor_m"]), diameter_m=float(t["diameter_m"]),

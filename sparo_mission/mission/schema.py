@@ -89,6 +89,8 @@ RELEASE = _object({
     "stall_time_s": _positive(10.0),
     "stall_rate_deg_s": _positive(45.0),
     "max_yaw_deg": _positive(3600.0),
+    "expected_yaw_deg": _positive(3600.0),
+    "yaw_tolerance_deg": _positive(360.0),
     "max_time_s": _positive(300.0),
     "spool_up_s": _number(0.0, 10.0),
     "detach_descent_m": _positive(10.0),

@@ -165,12 +165,12 @@ PERCHED_MIN_THRUST_FRACTION = 0.25
 
 
 # While opening and unwinding the claws must stay against the target to anchor the body (sec.
-# II-B). Once they snap open nothing holds the vehicle, and the open claws rest on a round
-# target: at hover thrust (or just above) the vehicle drifts or slides off within a second, the
-# claw holder turns with the body and the yaw never stalls. Measured against the simulator
-# (default mission): 1.0 x hover 0/3 openings detected, 1.1 x ~3/5, 1.2 x 2/2 (and the unwind
-# then turns the cable back). So we press up with 20 % more than hover; the target takes it.
-PRESS_THRUST_FRACTION = 1.20
+# II-B). Pressing up harder is not better: the thrust acts above the branch, so the perched
+# vehicle is an inverted pendulum about it and a large press makes the body swing (roll/pitch
+# rates up to +-1.8 rad/s at 1.2 x hover). Measured against the simulator (default mission, open
+# claws straddling the branch): 1.1 x and 1.2 x fail to open in a 1 m/s cross wind; 1.05 x opens
+# and unwinds with and without wind; 1.0 x loses the claw holder during the unwind in wind.
+PRESS_THRUST_FRACTION = 1.05
 
 
 def press_thrust_n(ctx: PhaseContext) -> float:

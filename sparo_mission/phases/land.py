@@ -1,13 +1,18 @@
-"""Land: the autopilot lands (LAND mode); wait until it is on the ground and disarmed."""
+"""Land: the autopilot lands (LAND mode); wait until it is on the ground and has disarmed itself.
+
+ArduCopter's LAND (and RTL's final land) disarms as soon as its land detector declares "land
+complete" (about 1 s after touchdown with the throttle at its lower limit). We do not command a
+disarm: a disarm before "landed" is refused ("not landed"), and a forced one could drop a vehicle
+that is not down yet. We only watch, and log the touchdown once for the report.
+"""
 from __future__ import annotations
 
 from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, ticks
 
 LAND_SPEED_M_S = 0.5      # ArduCopter LAND_SPEED default; used only for the timeout
-EXTRA_S = 40.0            # touchdown, land detector, auto-disarm (the simulator can take 15 s)
+EXTRA_S = 20.0            # touchdown, land detector (~1 s), auto-disarm: a few seconds; margin
 TOUCHDOWN_M = 0.10
 STILL_M_S = 0.10
-STILL_FOR_S = 3.0         # ArduCopter's land detector needs ~1 s; give it three before asking
 
 
 async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
@@ -19,23 +24,18 @@ async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
         await ctx.port.land()
     timeout_s = max(ctx.state.p_m[2], 0.0) / LAND_SPEED_M_S + EXTRA_S + (30.0 if rtl else 0.0)
     deadline_s = now_s() + timeout_s
-    still_since = None
+    touched_down_s = None
     async for _ in ticks():
         st = ctx.state
         if not st.in_air and not st.armed:
+            if touched_down_s is not None:
+                ctx.event("auto_disarmed", after_touchdown_s=round(now_s() - touched_down_s, 2))
             return True
-        # On the ground and still, but the autopilot's land detector has not disarmed: ask once
-        # it has been still for a while (a refused disarm just means: keep waiting).
-        on_ground = st.p_m[2] < TOUCHDOWN_M and norm(st.v_m_s) < STILL_M_S
-        still_since = (still_since or now_s()) if on_ground else None
-        if still_since is not None and now_s() - still_since > STILL_FOR_S and st.armed:
-            ctx.event("disarm_after_touchdown", z_m=st.p_m[2])
-            try:
-                await ctx.port.disarm()
-            except Exception as exc:  # noqa: BLE001 - refused: the land detector will do it
-                ctx.event("disarm_refused", error=str(exc))
-            still_since = None
+        if touched_down_s is None and st.p_m[2] < TOUCHDOWN_M and norm(st.v_m_s) < STILL_M_S:
+            touched_down_s = now_s()
+            ctx.event("touchdown", z_m=st.p_m[2])
         if now_s() > deadline_s:
+            ctx.event("land_timeout", armed=st.armed, in_air=st.in_air, z_m=st.p_m[2])
             return False
     return False
 

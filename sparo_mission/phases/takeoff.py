@@ -7,6 +7,7 @@ from sparo_mission.types import PositionTarget
 TRANSFER_SPEED_M_S = 0.5       # to the start point: slow, it is a straight line in free space
 ARRIVED_M = 0.10
 SETTLED_M_S = 0.10
+CLIMB_DONE_M_S = 0.20         # vertical speed under which the autopilot's takeoff climb is over
 
 
 async def run(ctx: PhaseContext) -> PhaseResult:
@@ -18,7 +19,10 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     await port.arm()
     ctx.expect_modes("GUIDED")
     await port.takeoff(altitude_m=start[2])
-    if not await wait_for(ctx, lambda s: s.p_m[2] >= start[2] - 0.15, timeout_s):
+    # Take over once the autopilot's takeoff has reached the height *and* stopped climbing: taking
+    # over at the height while still climbing at ~1.5 m/s made the hold overshoot by ~0.3 m.
+    if not await wait_for(ctx, lambda s: s.p_m[2] >= start[2] - 0.15 and abs(s.v_m_s[2]) < CLIMB_DONE_M_S,
+                          timeout_s):
         return PhaseResult("failed", f"takeoff: did not reach {start[2]:.2f} m in {timeout_s:.0f} s")
 
     # From here on we stream: hold where we are, switch to following setpoints, then move.

@@ -6,7 +6,10 @@ roll and pitch rates (rate/thrust target). While the claws wind the cable the ve
 once the gripper is fully open the cable is at its end and the yaw stops. The gripper is open
 when the (unwrapped) yaw has stayed unchanged - |yaw rate| < stall_rate - for t_d =
 stall_time_s; t_o is the time from the start of the yaw to the onset of that stall. Guards:
-max_yaw_rad wound, max_time_s elapsed -> not opened.
+max_yaw_rad wound, max_time_s elapsed -> not opened. A stall is only the hard stop of the fully
+open gripper near the full winding (expected_yaw_rad +- yaw_tolerance_rad, 360 deg with the
+pulley); a stall elsewhere (e.g. at 405 deg: a rotor jammed against the branch) is reported as
+"opening jammed" and the vehicle stays perched (not_opened -> stay).
 
 (A yaw-rate *position* target holding the perched point was tried against the simulator: the
 open claws came off the target just the same and the yaw did not stall, so the paper's
@@ -15,6 +18,8 @@ rate/thrust form stays.)
 Yaw is unwrapped: several turns and +-180 deg crossings are normal here.
 """
 from __future__ import annotations
+
+import math
 
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, YawUnwrapper, now_s, perched_thrust_n, press_thrust_n, thrust_ramp, ticks,
@@ -78,6 +83,15 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         yaw = unwrap.update(ctx.state.yaw_rad)
         wound = abs(yaw - yaw0)
         onset = detector.update(t, yaw)
+        if onset is not None and abs(wound - r.expected_yaw_rad) > r.yaw_tolerance_rad:
+            ctx.stream(thrust_ramp(hover, hover, 0.0))      # stop yawing, keep pressing
+            why = (f"opening jammed: yaw stalled at {math.degrees(wound):.0f} deg wound, expected "
+                   f"{math.degrees(r.expected_yaw_rad):.0f} +- {math.degrees(r.yaw_tolerance_rad):.0f} deg")
+            ctx.event("opening_jammed", target=target.name, yaw_wound_rad=wound, stall_onset_s=onset,
+                      expected_yaw_rad=r.expected_yaw_rad, yaw_tolerance_rad=r.yaw_tolerance_rad)
+            ctx.event("not_opened", target=target.name, reason=why, yaw_wound_rad=wound, elapsed_s=t)
+            data.outcome, data.reason = "failed", f"gripper did not open: {why}"
+            return PhaseResult("not_opened", data.reason)
         if onset is not None:
             ctx.stream(thrust_ramp(hover, hover, 0.0))      # stop yawing, keep pressing
             data.t_open_s = onset

@@ -79,6 +79,8 @@ def _fields(fields: Mapping[str, Any], skip: tuple[str, ...] = ("t", "event", "k
             v = f"{v:.3g}"
         elif isinstance(v, (list, tuple)):
             v = "[" + ",".join(f"{x:.3g}" if isinstance(x, float) else str(x) for x in v) + "]"
+        elif isinstance(v, dict):
+            continue          # nested detail (e.g. contact's touch/surface): in the log, not the line
         parts.append(f"{k}={v}")
     return " ".join(parts)
 

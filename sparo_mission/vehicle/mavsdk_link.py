@@ -239,7 +239,7 @@ class MavsdkLink:
         self._mode_listeners: list[Callable[[str, str, bool], None]] = []
         self.stream_request_failures: dict[str, str] = {}
         self.reconnects = 0
-        self.tlog_stats: tlog.RecorderStats | None = None   # packets recorded, set by close()
+        self.tlog_stats: tlog.RecorderStats | None = None   # packets recorded (live while recording)
 
         # Parameters read in preflight (name -> value), and which names the vehicle has.
         self.params: dict[str, float] = {}
@@ -285,6 +285,8 @@ class MavsdkLink:
             # MAVSDK talks to a local relay that writes every packet both ways (tlog.py says why).
             try:
                 mavsdk_url, self._recorder = tlog.open_recorded_link(url, self._tlog_path)
+                if self._recorder is not None:
+                    self.tlog_stats = self._recorder.stats
             except OSError as exc:
                 raise VehicleError(f"cannot open connection {url!r} for recording: {exc}") from exc
             if self._recorder is None:

@@ -120,6 +120,46 @@ def test_rtl_climbs_returns_home_and_lands(mission_path):
     assert peak_up_m > 3.8 and math.hypot(pos[0], pos[1]) < 0.3 and pos[2] > -0.3
 
 
+def test_takeoff_does_not_overshoot_the_takeoff_height(mission_path):
+    """NAV_TAKEOFF flies the shaped climb with its acceleration fed forward (ArduCopter's takeoff):
+    without the feed-forward the vehicle lagged the reference and overshot 1.5 m by ~0.27 m."""
+    sim = make_sim(mission_path)
+    ap = sim.autopilot
+    sim.run_for(0.05)
+    assert ap.set_mode(modes.GUIDED) and ap.arm(forced=False) == 0
+    assert ap.mode.do_user_takeoff(1.5)
+    peak_m = 0.0
+    for _ in range(60):
+        sim.run_for(0.1)
+        peak_m = max(peak_m, ap.home_ned_m[2] - sim.physics.state.pos_ned_m[2])
+    assert 1.45 < peak_m < 1.5 + 0.17
+    assert abs(ap.home_ned_m[2] - sim.physics.state.pos_ned_m[2] - 1.5) < 0.05
+
+
+def test_land_completes_soon_after_touchdown_even_with_rate_integrators_wound_up(mission_path):
+    """After a perch (yaw stalled against the cable) the rate integrators can be wound up; on the
+    ground the body then rocks on its feet and the rate outputs keep some motors above idle. As in
+    ArduCopter the land detector looks at the throttle demand's lower limit, not at the motor
+    outputs: LAND completes and disarms about a second after touchdown (it took >= 15 s)."""
+    sim = make_sim(mission_path)
+    ap = sim.autopilot
+    take_off(sim, alt_m=1.5)
+    rate = sim.controller._pid_rate
+    rate[0].integrator, rate[1].integrator, rate[2].integrator = 0.3 * rate[0].imax, -0.3 * rate[1].imax, rate[2].imax
+    assert ap.set_mode(modes.LAND)
+    touchdown_s = None
+    for _ in range(300):
+        sim.run_for(0.05)
+        st = sim.physics.state
+        if touchdown_s is None and st.pos_ned_m[2] - ap.home_ned_m[2] > -0.02:
+            touchdown_s = st.time_s
+        if not ap.armed:
+            break
+    assert touchdown_s is not None and not ap.armed
+    assert sim.physics.state.time_s - touchdown_s < 3.0
+    assert "Land complete" in texts(sim)
+
+
 def test_battery_failsafe_low_triggers_rtl(mission_path):
     sim = make_sim(mission_path, faults=["lowbatt@6"])
     ap = sim.autopilot

@@ -2,7 +2,7 @@
 so a reverse yaw turns the body back and unwinds the cable in place.
 
 The mission's form (sparo_mission phases yaw_open / unwind): body-rate target with zero roll/pitch
-rates, thrust a little above hover (1.2 x) pressing the open gripper up against the target, and a
+rates, thrust a little above hover (1.05 x) pressing the open gripper up against the target, and a
 light cross wind (1 m/s) from the opening on. Pushing a round target from below is unstable sideways; before the open claws
 kept the target between them the vehicle slid off within seconds, a rotor jammed against the
 branch, the yaw stalled there (not at the hard stop) and the reverse yaw could not move it.
@@ -17,7 +17,7 @@ from sparo_sim.rigid_body import quat_to_euler, quat_to_rotmat, wrap_pi
 
 DT_S = 0.0025
 YAW_RATE = math.radians(45.0)   # FRD body yaw rate of the opening (the mission's default)
-PRESS = 1.2                      # x hover thrust while opening / unwinding
+PRESS = 1.05                     # x hover thrust while opening / unwinding (base.PRESS_THRUST_FRACTION)
 STALL_S = 1.0                    # t_d
 
 

@@ -287,5 +287,6 @@ def fast_mission(n_targets: int = 1, **safety):
         name="unit", vehicle=cfg.VehicleLimits(), gripper=cfg.GripperGeometry(), planner=cfg.PlannerSettings(),
         perch=cfg.PerchSettings(confirm_duration_s=0.4, contact_timeout_margin_s=1.0, retreat_below_anchor_m=0.5),
         release=cfg.ReleaseSettings(yaw_rate_rad_s=3.0, stall_time_s=0.3, spool_up_s=0.2, max_time_s=4.0,
-                                    max_yaw_rad=6.0, detach_descent_m=0.4),
+                                    max_yaw_rad=6.0, detach_descent_m=0.4,
+                                    expected_yaw_rad=3.0, yaw_tolerance_rad=0.3),  # open_after_rad
         safety=cfg.SafetySettings(**safety), start_m=(0.0, 0.0, 1.0), targets=targets)

@@ -418,6 +418,23 @@ async def test_gripper_that_does_not_open_is_bounded_and_stays_perched(tmp_path)
     assert phases(lines)[-3:] == ["dwell", "yaw_open", "done"]
 
 
+@pytest.mark.parametrize("stall_at_rad", [4.0, 2.0])
+async def test_stall_far_from_the_full_winding_is_a_jam_and_stays_perched(tmp_path, stall_at_rad):
+    """A stall at 405 deg instead of 360 (a rotor jammed on the branch) is not "opened"."""
+    m = fast_mission()                                 # expects 3.0 +- 0.3 rad of winding
+
+    def jam(v):
+        v.open_after_rad = stall_at_rad                # the yaw stalls here, far from the full winding
+    code, ex, v, lines = await fly(tmp_path, m, setup=jam)
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    assert not events(lines, "opened")
+    jammed = events(lines, "opening_jammed")
+    assert len(jammed) == 1 and jammed[0]["yaw_wound_rad"] == pytest.approx(stall_at_rad, abs=0.15)
+    assert "opening jammed" in lines[-1]["reason"]
+    assert v.attached_to == 0 and v.armed and "land" not in v.commands    # stays perched, bounded
+    assert phases(lines)[-3:] == ["dwell", "yaw_open", "done"]
+
+
 async def test_opening_guard_on_time_when_the_yaw_never_moves(tmp_path):
     m = fast_mission()
 
