@@ -7,6 +7,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Protocol
 
+from sparo_mission.frames import YawUnwrapper, wrap_pi  # noqa: F401  (re-exported for the phases)
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
 
@@ -129,27 +130,6 @@ def norm(v: Vec3) -> float:
 
 def sub(a: Vec3, b: Vec3) -> Vec3:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def wrap_pi(a: float) -> float:
-    """Angle in (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-class YawUnwrapper:
-    """Continuous yaw from wrapped samples: +-180 deg crossings add or remove a turn.
-
-    Correct as long as the yaw changes by less than pi between samples (at 50 Hz: < 9000 deg/s).
-    """
-
-    def __init__(self, yaw_rad: float):
-        self.value_rad = yaw_rad
-        self._last_wrapped = yaw_rad
-
-    def update(self, yaw_wrapped_rad: float) -> float:
-        self.value_rad += wrap_pi(yaw_wrapped_rad - self._last_wrapped)
-        self._last_wrapped = yaw_wrapped_rad
-        return self.value_rad
 
 
 def hover_thrust_n(ctx: PhaseContext) -> float:
