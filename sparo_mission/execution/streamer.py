@@ -256,6 +256,7 @@ class Watchdog:
         self._thread_stop = threading.Event()
         self._loop_beat_s = math.nan          # last time the asyncio task ran (read by the thread)
         self._supervising_since_s = math.nan  # when streaming started (a fresh start is not stale)
+        self._hold_tasks: set[asyncio.Task[None]] = set()  # loop-side holds, cancelled by stop()
 
     # -- lifecycle --------------------------------------------------------------------------------
 
@@ -271,7 +272,17 @@ class Watchdog:
             self._thread.start()
 
     async def stop(self) -> None:
+        """Stop supervising. A hold still in flight is cancelled: whoever stops the watchdog has
+        taken over the vehicle (e.g. commanded LAND), and a late BRAKE must not override that."""
         self._thread_stop.set()
+        for hold_task in list(self._hold_tasks):
+            hold_task.cancel()
+        for hold_task in list(self._hold_tasks):
+            try:
+                await hold_task
+            except (asyncio.CancelledError, Exception):
+                pass
+        self._hold_tasks.clear()
         task, self._task = self._task, None
         if task is not None and not task.done():
             task.cancel()
@@ -338,7 +349,7 @@ class Watchdog:
             if loop is not None and not loop.is_closed():
                 try:
                     # Runs once the loop is alive again: confirm BRAKE with an ACKed command.
-                    loop.call_soon_threadsafe(lambda: loop.create_task(self._hold_from_loop()))
+                    loop.call_soon_threadsafe(self._spawn_hold_from_loop)
                 except RuntimeError:
                     pass
 
@@ -359,6 +370,13 @@ class Watchdog:
             self._log.event("watchdog", reason=reason, detector=where, setpoint_age_s=self.reaction_s)
         return True
 
+    def _spawn_hold_from_loop(self) -> None:
+        if self._thread_stop.is_set():
+            return  # stopped meanwhile: someone else has the vehicle
+        task = asyncio.get_running_loop().create_task(self._hold_from_loop(), name="watchdog-hold")
+        self._hold_tasks.add(task)
+        task.add_done_callback(self._hold_tasks.discard)
+
     async def _hold_from_loop(self) -> None:
         self.fired.set()
         if self._on_fire is not None:
@@ -371,7 +389,9 @@ class Watchdog:
         except Exception as exc:
             self.hold_error = exc
             _log.error("watchdog: hold() failed: %s", exc)
-            if self._hold_sync is not None:
+            # Retry only while the vehicle still follows setpoints (GUIDED): if the mode changed
+            # meanwhile (pilot, LAND commanded, a failsafe), a second BRAKE would fight it.
+            if self._hold_sync is not None and getattr(self._port.state, "mode", "GUIDED") == "GUIDED":
                 try:
                     self._hold_sync()
                 except Exception as exc2:
