@@ -56,6 +56,17 @@ def _percentile(sorted_values: list[float], fraction: float) -> float:
     return sorted_values[index]
 
 
+async def _cancel_and_wait(task: asyncio.Task[None] | None) -> None:
+    """Cancel `task` (if still running) and wait until it has really ended."""
+    if task is None or task.done():
+        return
+    task.cancel()
+    try:
+        await task
+    except asyncio.CancelledError:
+        pass
+
+
 class SetpointStreamer:
     """Drift-free fixed-rate loop: source(t) -> port.send, once per tick."""
 
@@ -131,12 +142,7 @@ class SetpointStreamer:
 
     async def stop(self) -> None:
         task, self._task = self._task, None
-        if task is not None and not task.done():
-            task.cancel()
-            try:
-                await task
-            except asyncio.CancelledError:
-                pass
+        await _cancel_and_wait(task)
 
     # asyncio on Linux waits with epoll, whose timeout is whole milliseconds rounded *up*, plus
     # ~0.13 ms of wake-up cost: a wake-up lands up to 1 ms after the requested time and, tick
@@ -275,21 +281,11 @@ class Watchdog:
         """Stop supervising. A hold still in flight is cancelled: whoever stops the watchdog has
         taken over the vehicle (e.g. commanded LAND), and a late BRAKE must not override that."""
         self._thread_stop.set()
-        for hold_task in list(self._hold_tasks):
-            hold_task.cancel()
-        for hold_task in list(self._hold_tasks):
-            try:
-                await hold_task
-            except (asyncio.CancelledError, Exception):
-                pass
+        for hold_task in list(self._hold_tasks):  # _hold_from_loop handles its own errors
+            await _cancel_and_wait(hold_task)
         self._hold_tasks.clear()
         task, self._task = self._task, None
-        if task is not None and not task.done():
-            task.cancel()
-            try:
-                await task
-            except asyncio.CancelledError:
-                pass
+        await _cancel_and_wait(task)
         if self._thread is not None:
             await asyncio.get_running_loop().run_in_executor(None, self._thread.join, 2.0)
             self._thread = None
