@@ -1,39 +1,49 @@
 #!/usr/bin/env bash
-# Start a user-provided ArduCopter SITL binary (ArduPilot's own multicopter physics, --model quad)
-# with sparo-mission's parameter file, on loopback, for `sparo-mission run MISSION --connect URL`.
+# Start a user-provided ArduCopter SITL binary (ArduPilot's own multicopter physics) with
+# ArduPilot's SITL defaults and sparo-mission's parameter file, on loopback, for
+# `sparo-mission run MISSION --connect URL`.
 #
-#   sitl/run_arducopter.sh ARDUCOPTER_BINARY [--tcp|--udp] [--instance N] [--model quad|+]
-#                          [--legacy] [--speedup X] [--home LAT,LON,ALT,HDG] [--wipe] [--dry]
+#   sitl/run_arducopter.sh ARDUCOPTER_BINARY [--tcp|--udp] [--instance N] [--model x|+|quad]
+#                          [--legacy] [--speedup X] [--home LAT,LON,ALT,HDG]
+#                          [--ardupilot-dir DIR] [--wipe] [--dry]
 #
 #   --tcp (default)  MAVLink on SERIAL0 as a TCP server on 127.0.0.1:5760+10*N
 #                    -> sparo-mission run MISSION --connect tcpout://127.0.0.1:5760
 #   --udp            SERIAL0 as a UDP client sending to 127.0.0.1:14550+10*N
 #                    -> sparo-mission run MISSION --connect udpin://127.0.0.1:14550
 #   --instance N     ArduPilot's -I N: shifts every port by 10*N and uses its own eeprom
-#   --legacy         the binary is pre-4.8 (SYSID_MYGCS, WPNAV_SPEED ... names)
-#   --wipe           start from default parameters (eeprom.bin wiped), then load ours
+#   --model M        x (default: quad X, FRAME_TYPE 1, our vehicle's frame); + or quad: ArduPilot's
+#                    plus frame (FRAME_TYPE 0) - in SITL "quad" is the plus frame, not X
+#   --legacy         the binary is 4.6 or older (SYSID_MYGCS, WPNAV_SPEED, ANGLE_MAX ... names)
+#   --ardupilot-dir D  ArduPilot source tree for copter.parm (default $ARDUPILOT_DIR, else the
+#                    tree the binary was built in, D/build/sitl/bin/arducopter)
+#   --wipe           start from default parameters (eeprom.bin wiped), then load the files
 #   --dry            print the command instead of running it
 #
+# Parameters, later files winning: ArduPilot's copter.parm (+ copter-X.parm for x), ours
+# (sparo-arducopter.parm), then sitl-quad.parm (battery thresholds for SITL's 3S pack).
 # The binary keeps its parameters in eeprom.bin in the working directory; this script runs it in
 # sitl/run/instance-N/ so runs do not mix. The JSON-physics (sparo-sim lockstep) case is
 # sitl/run_arducopter_json.sh, not this script.
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
-usage() { sed -n '5,12p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+source "$here/ardupilot_tree.sh"
+usage() { sed -n '6,23p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 
 [[ $# -ge 1 ]] || usage
 binary="$1"; shift
 [[ -x "$binary" ]] || { echo "run_arducopter.sh: not an executable: $binary" >&2; exit 2; }
 
-transport=tcp instance=0 model=quad legacy=0 speedup=1 wipe=0 dry=0
+transport=tcp instance=0 model=x legacy=0 speedup=1 wipe=0 dry=0 ap_dir=""
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
   case "$1" in
     --tcp) transport=tcp ;;
     --udp) transport=udp ;;
     --instance) instance="${2:?--instance needs N}"; shift ;;
-    --model) model="${2:?--model needs quad or +}"; shift ;;
+    --model) model="${2:?--model needs x, + or quad}"; shift ;;
+    --ardupilot-dir) ap_dir="${2:?}"; shift ;;
     --legacy) legacy=1 ;;
     --speedup) speedup="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
@@ -45,19 +55,15 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || { echo "run_arducopter.sh: --instance must be a number" >&2; exit 2; }
-case "$model" in quad|+) ;; *) echo "run_arducopter.sh: --model must be quad or +" >&2; exit 2 ;; esac
+case "$model" in x|X) model=x ;; quad|+) ;; *) echo "run_arducopter.sh: --model must be x, + or quad" >&2; exit 2 ;; esac
+ap_dir="$(ardupilot_dir "$binary" "$ap_dir")"
+[[ -n "$ap_dir" ]] || { echo "run_arducopter.sh: set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: its copter.parm is needed" >&2; exit 2; }
 
 params="$here/params/sparo-arducopter.parm"
 (( legacy )) && params="$here/params/sparo-arducopter-legacy.parm"
-frame_params="$here/params/sitl-quad.parm"
-defaults="$frame_params,$params"
+# only the last --defaults option counts, so one comma list; later files override earlier ones
+defaults="$(copter_defaults "$ap_dir" "$model"),$params,$here/params/sitl-quad.parm"
 rundir="$here/run/instance-$instance"
-(( dry )) || mkdir -p "$rundir"
-if [[ "$model" == "+" ]]; then
-  # FRAME_TYPE 0 (plus) for the + model: a later file in --defaults overrides an earlier one.
-  (( dry )) || echo "FRAME_TYPE 0  # plus frame for --model +" >"$rundir/frame-plus.parm"
-  defaults="$defaults,$rundir/frame-plus.parm"
-fi
 
 if [[ "$transport" == tcp ]]; then
   port=$((5760 + 10 * instance))
@@ -66,6 +72,9 @@ if [[ "$transport" == tcp ]]; then
   # time the mission connects; `preflight` waits for readiness either way.
   serial0="tcp:0"
   connect="tcpout://127.0.0.1:$port"
+  # SITL's TCP servers bind 0.0.0.0; the build script's shim makes every bind 127.0.0.1
+  shim="$(dirname "$ap_dir")/bind_loopback.so"
+  [[ -f "$shim" ]] && export LD_PRELOAD="$shim${LD_PRELOAD:+:$LD_PRELOAD}"
 else
   port=$((14550 + 10 * instance))
   serial0="udpclient:127.0.0.1:$port"
@@ -78,7 +87,10 @@ cmd=("$binary" --model "$model" --speedup "$speedup" -I "$instance" --home "$hom
 
 echo "ArduCopter SITL instance $instance, model $model, parameters $(basename "$params")" >&2
 echo "connect with: sparo-mission run MISSION --connect $connect" >&2
-if (( dry )); then printf '%q ' "${cmd[@]}"; echo; exit 0; fi
+if (( dry )); then
+  [[ -n "${LD_PRELOAD:-}" ]] && printf 'LD_PRELOAD=%q ' "$LD_PRELOAD"
+  printf '%q ' "${cmd[@]}"; echo; exit 0
+fi
 
-cd "$rundir"
+mkdir -p "$rundir" && cd "$rundir"
 exec "${cmd[@]}"

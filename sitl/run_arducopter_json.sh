@@ -29,6 +29,7 @@
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+source "$here/ardupilot_tree.sh"
 usage() { sed -n '5,24p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
@@ -60,19 +61,11 @@ while [[ $# -gt 0 ]]; do
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || die "--instance must be a number"
 
-# ArduPilot's own default parameters (copter.parm alone is a plus frame; copter-X.parm makes it X).
-if [[ -z "$ardupilot_dir" ]]; then
-  guess="$(cd "$(dirname "$binary")/../../.." 2>/dev/null && pwd || true)"
-  [[ -n "$guess" && -f "$guess/Tools/autotest/default_params/copter.parm" ]] && ardupilot_dir="$guess"
-fi
+ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 [[ -n "$ardupilot_dir" ]] || die "set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: copter.parm is needed"
-params_dir="$ardupilot_dir/Tools/autotest/default_params"
-copter_parm="$params_dir/copter.parm"
-copter_x_parm="$params_dir/copter-X.parm"
-[[ -f "$copter_x_parm" ]] || copter_x_parm="$params_dir/copter-x.parm"
 ours="$here/params/sparo-arducopter.parm"
-for f in "$copter_parm" "$copter_x_parm" "$ours"; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
-defaults="$copter_parm,$copter_x_parm,$ours"   # later files override earlier ones
+defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours"   # later files override earlier ones
+for f in ${defaults//,/ }; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
 
 if [[ "$transport" == tcp ]]; then
   serial0="tcp:0"; connect="tcpout://127.0.0.1:$((5760 + 10 * instance))"

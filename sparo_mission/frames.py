@@ -250,3 +250,14 @@ def yaw_from_quat(q: Quat) -> float:
     NED yaw for an NED/FRD one), in [-pi, pi]."""
     w, x, y, z = q
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def tilt_of_quat(q: Quat) -> float:
+    """Angle [rad] between the body z axis and the world z axis (the lean, whatever the yaw)."""
+    w, x, y, z = q
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
+def level_quat(yaw_rad: float) -> Quat:
+    """Level attitude (no roll, no pitch) with heading yaw_rad, in the frame pair yaw is meant in."""
+    return (math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0))

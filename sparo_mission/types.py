@@ -67,10 +67,16 @@ class PositionTarget:
 
 @dataclass(frozen=True)
 class RateThrustTarget:
-    """Body rates (FLU) + collective thrust [N]; the link converts thrust to the autopilot's units."""
+    """Body rates (FLU) + collective thrust [N]; the link converts thrust to the autopilot's units.
+
+    With `q` (attitude body FLU -> world ENU, w first) the autopilot holds that attitude and takes
+    `w_rad_s` as feed-forward; without it (None) it integrates the rates into its own attitude
+    target, which starts from whatever the position controller last asked for (ArduCopter
+    ModeGuided::angle_control_run: input_quaternion vs input_rate_bf_roll_pitch_yaw)."""
 
     w_rad_s: Vec3
     thrust_n: float
+    q: Quat | None = None
 
 
 Setpoint = PositionTarget | RateThrustTarget

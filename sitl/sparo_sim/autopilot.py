@@ -528,7 +528,7 @@ class Autopilot:
 
     def send_param(self, d) -> None:
         name = self.params.wire_name(d).encode()
-        self.send(mavlink.MAVLink_param_value_message(name, self.params.wire_value(d), d.wire_type,
+        self.send(mavlink.MAVLink_param_value_message(name, self.params.wire_value(d), self.params.wire_type(d),
                                                       len(self.params), self.params.index_of(d)))
 
     # ------------------------------------------------------------------ messages out

@@ -5,7 +5,7 @@ AP_MotorsMatrix), re-derived here in SI units:
 
     position --sqrt_controller P 1.0--> velocity (+ target velocity feed-forward)
     velocity --PID 2.0/1.0/0.5 (xy), P 5.0 (z)--> acceleration (+ target acceleration feed-forward)
-    xy acceleration --lean angles atan(a/g), limited to ANGLE_MAX--> roll/pitch target; yaw target
+    xy acceleration --lean angles atan(a/g), limited to ATC_ANGLE_MAX--> roll/pitch target; yaw target
     z acceleration --PID 0.5/1.0 on (target - measured) accel [per 1000 cm/s^2]--> throttle + hover
     roll/pitch/yaw target --input shaping (input_tc 0.15 s, accel limits)--> attitude target + rate ff
     attitude error (quaternion) --sqrt_controller P 4.5 (accel-limited), yaw error clamp--> body rates
@@ -224,7 +224,7 @@ class ControllerParams:
     speed_max_xy_m_s: float = 10.0
     speed_max_up_m_s: float = 2.5           # PILOT_SPEED_UP / WPNAV_SPEED_UP
     speed_max_down_m_s: float = 1.5         # WPNAV_SPEED_DN
-    angle_max_deg: float = 30.0             # ANGLE_MAX 3000 cdeg
+    angle_max_deg: float = 30.0             # ATC_ANGLE_MAX 30 deg (legacy ANGLE_MAX 3000 cdeg)
     # AC_AttitudeControl
     angle_p_rp: float = 4.5                 # ATC_ANG_RLL_P / ATC_ANG_PIT_P
     angle_p_yaw: float = 4.5                # ATC_ANG_YAW_P
@@ -437,7 +437,7 @@ class CopterController:
         return (ax, ay), -accel_down, yaw
 
     def _accel_to_lean(self, accel_xy, q_body):
-        """ArduCopter accel_NE_to_lean_angles, with the horizontal accel limited by ANGLE_MAX."""
+        """ArduCopter accel_NE_to_lean_angles, with the horizontal accel limited by ATC_ANGLE_MAX."""
         p = self.params
         ax, ay = accel_xy
         a_max = GRAVITY_M_S2 * math.tan(math.radians(p.angle_max_deg))

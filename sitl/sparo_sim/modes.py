@@ -190,9 +190,9 @@ class LoiterMode(Mode):
             # Braking: velocity control only (the position target follows the vehicle, as
             # ArduCopter's stop_pos_NE_stabilisation), so an overshoot is not pulled back.
             # no faster than the lean-angle limit lets the vehicle decelerate (ArduCopter limits its
-            # acceleration target to ANGLE_MAX too): a ramp the vehicle cannot follow ends while
+            # acceleration target to ATC_ANGLE_MAX too): a ramp the vehicle cannot follow ends while
             # the vehicle is still moving, and the rest is a slow velocity-loop tail
-            lean_accel_m_s2 = GRAVITY_M_S2 * math.tan(math.radians(self.ap.params["ANGLE_MAX"] / 100.0))
+            lean_accel_m_s2 = GRAVITY_M_S2 * math.tan(math.radians(self.ap.params["ATC_ANGLE_MAX"]))
             decel = min(self.decel_m_s2 or self.ap.params["WP_ACC"], lean_accel_m_s2)
             dv = decel * dt_s
             speed = math.hypot(*self.vel_ref)

@@ -33,6 +33,7 @@ class ParamDef:
     wire_type: int = REAL32
     legacy_scale: float = 1.0  # legacy wire value = value * legacy_scale
     doc: str = ""
+    legacy_wire_type: int | None = None  # when the legacy parameter has another type (None: same)
 
 
 # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is normalised thrust, not a climb rate.
@@ -56,7 +57,9 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("RTL_ALT", "RTL_ALT", 1500, INT32, doc="cm above home for the return leg"),
     ParamDef("RTL_LOIT_TIME", "RTL_LOIT_TIME", 5000, INT32, doc="ms loiter above home before the RTL descent"),
     ParamDef("DISARM_DELAY", "DISARM_DELAY", 10, INT8, doc="s landed with throttle low before auto-disarm"),
-    ParamDef("ANGLE_MAX", "ANGLE_MAX", 3000, INT16, doc="cdeg maximum lean angle"),
+    # 4.8: the attitude controller's ATC_ANGLE_MAX, a float in degrees; up to 4.6 ANGLE_MAX (cdeg)
+    ParamDef("ATC_ANGLE_MAX", "ANGLE_MAX", 30.0, REAL32, legacy_scale=100.0, legacy_wire_type=INT16,
+             doc="deg maximum lean angle (legacy cdeg)"),
     ParamDef("MOT_THST_HOVER", "MOT_THST_HOVER", 0.39, doc="hover thrust (0..1), learned"),
     ParamDef("BATT_MONITOR", "BATT_MONITOR", 4, INT8, doc="4: analog voltage and current (SITL's default)"),
     ParamDef("BATT_LOW_VOLT", "BATT_LOW_VOLT", 10.5, doc="V low-battery failsafe level (0 off)"),
@@ -116,6 +119,11 @@ class ParamTable:
     def wire_name(self, d: ParamDef) -> str:
         return d.key if self.names == NAMES_4_8 else d.legacy_name
 
+    def wire_type(self, d: ParamDef) -> int:
+        if self.names == NAMES_LEGACY and d.legacy_wire_type is not None:
+            return d.legacy_wire_type
+        return d.wire_type
+
     def wire_value(self, d: ParamDef) -> float:
         scale = d.legacy_scale if self.names == NAMES_LEGACY else 1.0
         return self._values[d.key] * scale
@@ -132,7 +140,7 @@ class ParamTable:
     def set_from_wire(self, d: ParamDef, wire_value: float) -> None:
         scale = d.legacy_scale if self.names == NAMES_LEGACY else 1.0
         value = wire_value / scale
-        if d.wire_type != REAL32:
+        if self.wire_type(d) != REAL32:
             value = float(round(value))  # integer parameters store integers
         self._values[d.key] = value
 

@@ -45,7 +45,7 @@ def controller_params(params: ParamTable):
     """The controller's tuning from the vehicle parameters it shares with ArduCopter."""
     from sparo_sim.controller import ControllerParams
 
-    return ControllerParams(thrust_hover=params["MOT_THST_HOVER"], angle_max_deg=params["ANGLE_MAX"] / 100.0,
+    return ControllerParams(thrust_hover=params["MOT_THST_HOVER"], angle_max_deg=params["ATC_ANGLE_MAX"],
                             speed_max_xy_m_s=params["WP_SPD"], speed_max_up_m_s=params["WP_SPD_UP"],
                             speed_max_down_m_s=params["WP_SPD_DN"], accel_max_xy_m_s2=params["WP_ACC"])
 

@@ -67,7 +67,21 @@ def schema_problems(data: Any) -> list[str]:
     if not isinstance(data, dict):
         return ["(top level): expected a mapping of mission keys"]
     errors = sorted(_VALIDATOR.iter_errors(data), key=lambda e: (list(map(str, e.absolute_path)), e.validator))
-    return [_describe(e) for e in errors]
+    non_finite = _non_finite_problems(data, [])
+    named = {line.split(":", 1)[0] for line in non_finite}
+    return non_finite + [_describe(e) for e in errors if _field_path(list(e.absolute_path)) not in named]
+
+
+def _non_finite_problems(node: Any, path: list[Any]) -> list[str]:
+    """YAML's .nan / .inf pass every JSON-Schema range check (NaN compares false both ways), and
+    the planner would only fail later on them: any non-finite number anywhere is an input error."""
+    if isinstance(node, float) and not math.isfinite(node):
+        return [f"{_field_path(path)}: not a finite number ({node})"]
+    if isinstance(node, dict):
+        return [p for k, v in node.items() for p in _non_finite_problems(v, [*path, k])]
+    if isinstance(node, list):
+        return [p for i, v in enumerate(node) for p in _non_finite_problems(v, [*path, i])]
+    return []
 
 
 def _field_path(parts: list[Any]) -> str:

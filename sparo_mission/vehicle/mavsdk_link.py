@@ -82,8 +82,12 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
 # 1024 = yaw ignored, 2048 = yaw_rate ignored; position, velocity, acceleration always used.
 TYPE_MASK_PVA_YAW = 2048
 TYPE_MASK_PVA_YAW_RATE = 1024
-# SET_ATTITUDE_TARGET type_mask 128: attitude ignored -> body rates + thrust.
+# SET_ATTITUDE_TARGET type_mask 128: attitude ignored -> body rates + thrust; 0: attitude +
+# body-rate feed-forward + thrust.
 TYPE_MASK_BODY_RATES = 128
+TYPE_MASK_ATTITUDE_RATES = 0
+# ArduCopter refuses (holds position on) an attitude quaternion off unit length by more than this
+QUAT_UNIT_TOLERANCE = 1e-3
 
 
 # (ArduCopter >= 4.8 name, older name)
@@ -990,6 +994,14 @@ class MavsdkLink:
                 raise ValueError(f"thrust_n: {thrust:.3f} N outside [0, {self._thrust_max_n:.3f}] N")
             if self._thrust_hover_norm is None:
                 raise ValueError("thrust_n: MOT_THST_HOVER not read from the vehicle (run preflight first)")
+            if setpoint.q is not None:
+                q = _finite_vec("q", setpoint.q, 4)
+                if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > QUAT_UNIT_TOLERANCE:
+                    raise ValueError(f"q: not a unit quaternion (|q| = {math.sqrt(sum(c * c for c in q)):.4f})")
+                tilt = frames.tilt_of_quat(q)
+                if tilt > self.limits.max_tilt_rad + 1e-6:
+                    raise ValueError(f"q: tilt {math.degrees(tilt):.1f} deg above the limit "
+                                     f"{math.degrees(self.limits.max_tilt_rad):.1f} deg")
         else:
             raise ValueError(f"setpoint: unknown type {type(setpoint).__name__}")
 
@@ -1016,10 +1028,14 @@ class MavsdkLink:
             roll_rate, pitch_rate, yaw_rate = frames.flu_to_frd(setpoint.w_rad_s)
             assert self._thrust_hover_norm is not None
             thrust_norm = setpoint.thrust_n / self.limits.hover_thrust_n * self._thrust_hover_norm
+            if setpoint.q is None:
+                mask, q = TYPE_MASK_BODY_RATES, [1.0, 0.0, 0.0, 0.0]
+            else:
+                mask, q = TYPE_MASK_ATTITUDE_RATES, list(frames.quat_flu_enu_to_frd_ned(setpoint.q))
             fields = {
                 "time_boot_ms": time_boot_ms, "target_system": self.target_sysid,
-                "target_component": MAV_COMP_ID_AUTOPILOT1, "type_mask": TYPE_MASK_BODY_RATES,
-                "q": [1.0, 0.0, 0.0, 0.0], "body_roll_rate": roll_rate, "body_pitch_rate": pitch_rate,
+                "target_component": MAV_COMP_ID_AUTOPILOT1, "type_mask": mask,
+                "q": q, "body_roll_rate": roll_rate, "body_pitch_rate": pitch_rate,
                 "body_yaw_rate": yaw_rate, "thrust": min(1.0, max(0.0, thrust_norm)),
             }
             name = "SET_ATTITUDE_TARGET"
@@ -1085,9 +1101,9 @@ class MavsdkLink:
                 pass
 
 
-def _finite_vec(name: str, v: Sequence[float]) -> Vec3:
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected 3 components, got {len(v)}")
+def _finite_vec(name: str, v: Sequence[float], n: int = 3) -> tuple[float, ...]:
+    if len(v) != n:
+        raise ValueError(f"{name}: expected {n} components, got {len(v)}")
     out = []
     for i, c in enumerate(v):
         try:
@@ -1097,4 +1113,4 @@ def _finite_vec(name: str, v: Sequence[float]) -> Vec3:
         if not math.isfinite(x):
             raise ValueError(f"{name}[{i}]: not finite ({c})")
         out.append(x)
-    return (out[0], out[1], out[2])
+    return tuple(out)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import textwrap
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,10 +154,13 @@ def table(gcs_sysid: int = 1) -> list[RequiredParam]:
         RequiredParam("WP_SPD_DN", "WPNAV_SPEED_DN", 1.5,
                       "descent limit in Guided (retreat, detach)",
                       legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_at_least(1.0), expect=">= 1.0 m/s"),
-        RequiredParam("ANGLE_MAX", None, 4000,
-                      "lean limit [cdeg]: at least the planner's max tilt (35 deg) so the autopilot "
+        # 4.8 has the lean limit in the attitude controller, in degrees (ATC_ANGLE_MAX, default
+        # 30; ANGLE_MAX does not exist there); up to 4.6 it is ANGLE_MAX in centidegrees.
+        RequiredParam("ATC_ANGLE_MAX", "ANGLE_MAX", 40.0,
+                      "lean limit: at least the planner's max tilt (35 deg) so the autopilot "
                       "does not clip the planned attitude",
-                      ok=_at_least(3500), expect=">= 3500 cdeg"),
+                      legacy_scale=100.0, unit="deg", legacy_unit="cdeg", ok=_at_least(35.0),
+                      expect=">= 35 deg"),
         # -- telemetry link (Cube TELEM2) -------------------------------------------------------
         RequiredParam("SERIAL2_PROTOCOL", None, 2,
                       "TELEM2 speaks MAVLink 2 to the companion (Cube Orange+ wiring)", required=False),
@@ -232,23 +236,30 @@ def check_params(read: Mapping[str, float], *, gcs_sysid: int = 1,
             continue
         scale = p.legacy_scale if vehicle_name != p.name else 1.0
         expected = _fmt(p.value * scale) if not p.expect else (
-            p.expect if scale == 1.0 else f"{p.expect} (x{_fmt(scale)} in {vehicle_name} units)")
+            p.expect if scale == 1.0 else
+            f"{p.expect} (x{_fmt(scale)} in {vehicle_name}'s {p.legacy_unit or 'units'})")
         problems.append(f"{vehicle_name} = {_fmt(raw)}, expected {expected}: {p.reason}")
     return problems
 
 
 # ------------------------------------------------------------------------------- .parm files
 
+# ArduPilot's parameter-file parser reads 99 characters per line; the rest of a longer line is
+# parsed as another line (AP_Param::parse_param_line, measured on 4.8 SITL). So every line of
+# our files stays below that, and the reasons go on comment lines of their own above each value.
+PARM_LINE_MAX_CHARS = 99
+
+
 def parm_text(legacy: bool = False, gcs_sysid: int = 1) -> str:
-    """The .parm file (Mission Planner / MAVProxy `param load` format: NAME VALUE, # comments)."""
-    which = "pre-4.8 (stable 4.x, e.g. Cube Orange+)" if legacy else "4.8 and later"
+    """The .parm file (Mission Planner / MAVProxy `param load` / SITL `--defaults` format:
+    NAME VALUE lines, # comment lines)."""
+    which = "legacy (4.6 and older)" if legacy else "ArduCopter 4.8"
     lines = [
-        f"# sparo-mission: ArduCopter parameters it relies on, {which} names.",
-        "# Generated from sparo_mission/vehicle/required_params.py - edit the table there and run",
+        f"# sparo-mission: the ArduCopter parameters it relies on; {which} names.",
+        "# Generated from sparo_mission/vehicle/required_params.py - edit the table there, then",
         "#   python -m sparo_mission.vehicle.required_params --write sitl/params",
-        "# Load with MAVProxy `param load FILE`, Mission Planner (Config > Full Parameter List > Load",
-        "# from file), or SITL `--defaults copter.parm,FILE`. `run` checks the required ones before arming.",
-        "",
+        "# Load with MAVProxy `param load FILE`, Mission Planner (Config > Full Parameter List >",
+        "# Load from file) or SITL `--defaults copter.parm,FILE`. `run` checks the required ones.",
     ]
     for p in table(gcs_sysid):
         name = p.legacy_name() if legacy else p.name
@@ -256,7 +267,11 @@ def parm_text(legacy: bool = False, gcs_sysid: int = 1) -> str:
         tag = "" if p.required else "[advisory] "
         unit = (p.legacy_unit or p.unit) if legacy and p.legacy else p.unit
         unit = f"[{unit}] " if unit else ""
-        lines.append(f"{name:<18} {_fmt(value):<8} # {unit}{tag}{p.reason}")
+        lines.append("")
+        lines += textwrap.wrap(f"{unit}{tag}{p.reason}", width=PARM_LINE_MAX_CHARS - 1,
+                               initial_indent="# ", subsequent_indent="#   ",
+                               break_on_hyphens=False)
+        lines.append(f"{name} {_fmt(value)}")
     return "\n".join(lines) + "\n"
 
 

@@ -242,7 +242,7 @@ def cruise_north(sim: Simulator, speed_m_s: float, seconds: float) -> float:
 
 
 def test_brake_stopping_distance_from_3_3_m_s(mission_path):
-    """BRAKE from 3.4 m/s in level cruise. The floor is the lean limit: ANGLE_MAX 30 deg gives at
+    """BRAKE from 3.4 m/s in level cruise. The floor is the lean limit: ATC_ANGLE_MAX 30 deg gives at
     most g tan 30 = 5.7 m/s^2, i.e. 1.0 m with an instant tilt; the attitude shaping (input_tc
     0.15 s) adds ~0.2 s at full speed. The ramp's deceleration is fed forward and limited to what
     the lean angle allows (before: 2.4 m, the velocity loop lagging a ramp it could not follow,

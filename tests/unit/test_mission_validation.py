@@ -78,6 +78,29 @@ def test_schema_rules(tmp_path, capsys, changes, expected):
     assert expected in err
 
 
+@pytest.mark.parametrize(("yaml_text", "field"), [
+    ("anchor_m: [.nan, 0.5, 2.5]", "targets[0].anchor_m[0]: not a finite number (nan)"),
+    ("anchor_m: [2.0, .inf, 2.5]", "targets[0].anchor_m[1]: not a finite number (inf)"),
+    ("anchor_m: [2.0, 0.5, -.inf]", "targets[0].anchor_m[2]: not a finite number (-inf)"),
+])
+def test_non_finite_numbers_are_input_errors(tmp_path, capsys, yaml_text, field):
+    """NaN passes JSON Schema's range checks (it compares false both ways): caught before the planner."""
+    text = default_mission_path().read_text().replace("anchor_m: [2.0, 0.5, 2.5]", yaml_text)
+    assert yaml_text in text
+    code, err = run_validate(tmp_path, text, capsys)
+    assert code == 2
+    assert err.strip().splitlines() == [f"sparo-mission: {field}"]
+
+
+def test_non_finite_number_is_named_once_not_also_as_out_of_range(tmp_path, capsys):
+    data = mutated(vehicle__mass_kg=math.inf, planner__sigma=math.nan)
+    code, err = run_validate(tmp_path, data, capsys)
+    assert code == 2
+    assert sorted(err.strip().splitlines()) == [
+        "sparo-mission: planner.sigma: not a finite number (nan)",
+        "sparo-mission: vehicle.mass_kg: not a finite number (inf)"]
+
+
 def test_cone_angle_below_alpha_min(tmp_path, capsys):
     code, err = run_validate(tmp_path, mutated(planner__cone_angle_deg=45), capsys)
     assert code == 2

@@ -53,6 +53,11 @@ def good_pva(**kw):
         (RateThrustTarget(w_rad_s=(0.0, NAN, 0.0), thrust_n=20.0), "w_rad_s[1]"),
         (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=NAN), "thrust_n"),
         (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=INF), "thrust_n"),
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0, q=(1.0, NAN, 0.0, 0.0)), "q[1]"),
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0, q=(1.0, 0.0, 0.0)), "q"),
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0, q=(0.9, 0.0, 0.0, 0.0)), "q"),
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0,          # 40 deg of roll
+                          q=(math.cos(0.349), math.sin(0.349), 0.0, 0.0)), "q"),
     ],
 )
 def test_non_finite_rejected_with_field_named(link, setpoint, field):
@@ -139,6 +144,20 @@ def test_rate_thrust_encoded_frd_and_normalised(link):
     assert (first["body_roll_rate"], first["body_pitch_rate"], first["body_yaw_rate"]) == pytest.approx((0.1, -0.2, -0.5))
     assert first["thrust"] == pytest.approx(0.39)                  # hover thrust -> MOT_THST_HOVER
     assert second["thrust"] == pytest.approx(min(1.0, 45.0 / hover_n * 0.39))
+
+
+def test_attitude_thrust_target_encoded_as_frd_ned_quaternion_with_rates(link):
+    """q given: type_mask 0, ArduCopter holds that attitude (input_quaternion) with the rates as
+    feed-forward. ENU yaw 0 (nose east) is NED yaw +90 deg; level stays level."""
+    half = math.radians(10.0) / 2.0                                         # 10 deg ENU roll, nose east
+    link.send(RateThrustTarget(w_rad_s=(0.0, 0.0, 0.5), thrust_n=LIMITS.hover_thrust_n,
+                               q=(math.cos(half), math.sin(half), 0.0, 0.0)))
+    f = json.loads(link._direct.messages[0].fields_json)
+    assert f["type_mask"] == 0 and f["body_yaw_rate"] == pytest.approx(-0.5)
+    w, x, y, z = f["q"]
+    yaw_ned = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    roll_frd = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    assert yaw_ned == pytest.approx(math.pi / 2) and roll_frd == pytest.approx(math.radians(10.0))
 
 
 def test_numpy_floats_accepted(link):
