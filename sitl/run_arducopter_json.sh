@@ -4,7 +4,8 @@
 #
 #   sitl/run_arducopter_json.sh ARDUCOPTER_BINARY MISSION [--speedup K] [--instance N]
 #        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
-#        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--wipe] [--dry]
+#        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--events-log FILE]
+#        [--fast-boot S] [--wipe] [--dry]
 #
 #   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
 #   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
@@ -15,6 +16,10 @@
 #   --physics-rate HZ  fixed physics step of the backend (default 1200; 400 runs ~3x faster)
 #   --truth-port P     the backend's JSON truth channel on udp 127.0.0.1:P (tests read it)
 #   --start-perched T  start hanging from mission target T instead of on the ground
+#   --events-log FILE  the backend appends the gripper's and collisions' events there (JSON lines)
+#   --fast-boot S      the backend lets ArduPilot run at --speedup for the first S s of simulated
+#                      time (or until it arms), then holds it at 1x: the estimator's boot goes fast,
+#                      the flight does not (the companion streams by the wall clock)
 #   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
 #   --dry              print the two commands instead of running them
 #
@@ -30,7 +35,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '5,24p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '5,28p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
 [[ $# -ge 2 ]] || usage
@@ -38,7 +43,7 @@ binary="$1"; mission="$2"; shift 2
 [[ -x "$binary" ]] || die "not an executable: $binary"
 [[ -f "$mission" ]] || die "no such mission file: $mission"
 
-speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0
+speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot=""
 ardupilot_dir="${ARDUPILOT_DIR:-}"
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
@@ -51,6 +56,8 @@ while [[ $# -gt 0 ]]; do
     --physics-rate) rate="${2:?}"; shift ;;
     --truth-port) truth_port="${2:?}"; shift ;;
     --start-perched) perched="${2:?}"; shift ;;
+    --events-log) events_log="${2:?}"; shift ;;
+    --fast-boot) fast_boot="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
@@ -78,6 +85,8 @@ backend_cmd=("$python" -m sparo_sim.json_backend "$(cd "$(dirname "$mission")" &
              --instance "$instance" --physics-rate "$rate")
 [[ -n "$truth_port" ]] && backend_cmd+=(--truth-port "$truth_port")
 [[ -n "$perched" ]] && backend_cmd+=(--start-perched "$perched")
+[[ -n "$events_log" ]] && backend_cmd+=(--events-log "$(cd "$(dirname "$events_log")" && pwd)/$(basename "$events_log")")
+[[ -n "$fast_boot" ]] && backend_cmd+=(--fast-boot "$fast_boot")
 # --rate: SITL's initial frame rate; it then follows the step of our timestamps anyway.
 sitl_cmd=("$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")" --model JSON --speedup "$speedup"
           --rate "$rate" -I "$instance" --home "$home" --defaults "$defaults" --serial0 "$serial0")

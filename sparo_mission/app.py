@@ -240,6 +240,13 @@ SITL_SCRIPT_NAME = "run_arducopter_json.sh"
 ARDUCOPTER_READY_TIMEOUT_S = 180.0   # ArduCopter's EKF needs ~40 s of simulated time (GPS ~41 s) at 1x
 ARDUCOPTER_CONNECT_TIMEOUT_S = 90.0  # the script first waits for the backend (numpy import), up to 30 s
 ARDUCOPTER_STOP_TIMEOUT_S = 20.0     # the script stops ArduPilot, then the backend, 5 s each at most
+# The estimator's boot (~40 s of simulated time, nothing physical happens) runs at up to this
+# speed-up for its first ARDUCOPTER_FAST_BOOT_S; then the backend holds ArduPilot at 1x, because
+# the mission streams its setpoints by the wall clock and ArduCopter's GCS failsafe counts our 1 Hz
+# heartbeats in simulated time (run_arducopter_json.sh --fast-boot). EKF3 uses GPS at ~41 s.
+ARDUCOPTER_BOOT_SPEEDUP = 10.0
+ARDUCOPTER_FAST_BOOT_S = 30.0
+SIM_EVENTS_LOG = "sim-events.jsonl"  # the simulator's gripper/collision events (truth, for reports)
 VEHICLES = ("sim", "arducopter")
 
 
@@ -288,9 +295,9 @@ def arducopter_command(binary: str | Path, mission_path: str | Path, *, sitl_scr
     script = Path(sitl_script) if sitl_script is not None else find_sitl_script()
     if script is None:
         raise FileNotFoundError(f"sitl/{SITL_SCRIPT_NAME}")
-    cmd = ["bash", str(script), str(binary), str(mission_path), "--instance", str(int(instance)), "--udp"]
-    if speedup is not None:
-        cmd += ["--speedup", f"{speedup:g}"]
+    cmd = ["bash", str(script), str(binary), str(mission_path), "--instance", str(int(instance)), "--udp",
+           "--wipe", "--fast-boot", f"{ARDUCOPTER_FAST_BOOT_S:g}",
+           "--speedup", f"{speedup if speedup is not None else ARDUCOPTER_BOOT_SPEEDUP:g}"]
     cmd += [str(x) for x in extra]
     return cmd, f"udpin://127.0.0.1:{14540 + 10 * int(instance)}"
 
@@ -318,10 +325,13 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     log_dir.mkdir(parents=True, exist_ok=True)
     env = None
     stop_timeout_s = 5.0
+    events_log = log_dir / SIM_EVENTS_LOG
     if vehicle == "arducopter":
         cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
-                                      extra=sim_args)
-        env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable)}   # the venv has sparo_sim
+                                      extra=[*sim_args, "--events-log", str(events_log)])
+        # a fresh vehicle for every dry run (--wipe), its eeprom, logs and backend log kept here
+        env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable),   # the venv has sparo_sim
+               "SPARO_SITL_RUN_DIR": str(log_dir / "sitl")}
         mission = dataclasses.replace(mission, safety=dataclasses.replace(
             mission.safety, ready_timeout_s=max(mission.safety.ready_timeout_s, ARDUCOPTER_READY_TIMEOUT_S)))
         connect_timeout_s = max(connect_timeout_s, ARDUCOPTER_CONNECT_TIMEOUT_S)
@@ -331,7 +341,7 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
         port = _free_udp_port()
         url = f"udpin://127.0.0.1:{port}"
         cmd = [*sim_command(), str(mission.source), "--udp-out", f"127.0.0.1:{port}",
-               "--ekf-ready-s", str(ekf_ready_s), *map(str, sim_args)]
+               "--ekf-ready-s", str(ekf_ready_s), "--events-log", str(events_log), *map(str, sim_args)]
         sim_log_path, what = log_dir / "sim.log", "simulator"
     sim_log = open(sim_log_path, "wb")
     try:
@@ -345,8 +355,10 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     if echo:
         echo(f"dry run: {what} pid {sim.pid}, connecting {url}, log in {log_dir}")
         if vehicle == "arducopter":
-            echo("dry run: ArduCopter's estimator needs ~40 s of simulated time before it can arm"
-                 + (f" (--speedup {speedup:g})" if speedup else " (--speedup K shortens it)"))
+            boot = speedup if speedup is not None else ARDUCOPTER_BOOT_SPEEDUP
+            echo(f"dry run: ArduCopter's estimator needs ~40 s of simulated time before it can arm; the first "
+                 f"{ARDUCOPTER_FAST_BOOT_S:g} s run at up to {boot:g}x, the rest and the flight at 1x "
+                 f"(ArduPilot's log and eeprom: {log_dir / 'sitl'})")
     try:
         await asyncio.sleep(0.2 if vehicle == "sim" else 1.0)
         if sim.poll() is not None:

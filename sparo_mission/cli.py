@@ -169,7 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sitl-script", metavar="PATH",
                    help="the start script (default: sitl/run_arducopter_json.sh of the source tree)")
     p.add_argument("--speedup", type=float, metavar="K",
-                   help="ArduCopter SITL's --speedup (its estimator needs ~40 s of simulated time)")
+                   help="ArduCopter SITL's --speedup until the motors arm (its estimator needs ~40 s of "
+                        "simulated time); the flight itself always runs at 1x (default 10)")
     p.set_defaults(func=cmd_dry_run)
 
     p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")

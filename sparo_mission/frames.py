@@ -110,14 +110,16 @@ def unwrap(samples_rad: Iterable[float]) -> list[float]:
 class YawUnwrapper:
     """Incremental `unwrap`: feed wrapped samples one at a time, get the continuous angle.
 
-    The first sample is returned as given; each following one moves by the wrapped difference
-    to the previous sample, so +-180 deg crossings (normal while yaw-opening the gripper) add up
-    to whole turns instead of jumping back.
+    The first sample is returned as given (or, with `near_rad`, as the equivalent angle closest
+    to it: continuing an unwrapped yaw from an earlier phase); each following one moves by the
+    wrapped difference to the previous sample, so +-180 deg crossings (normal while yaw-opening
+    the gripper) add up to whole turns instead of jumping back.
     """
 
-    def __init__(self, initial_rad: float | None = None) -> None:
+    def __init__(self, initial_rad: float | None = None, near_rad: float | None = None) -> None:
         self._last_wrapped_rad: float | None = None
         self._continuous_rad = 0.0
+        self._near_rad = near_rad
         if initial_rad is not None:
             self.update(initial_rad)
 
@@ -127,7 +129,8 @@ class YawUnwrapper:
 
     def update(self, wrapped_rad: float) -> float:
         if self._last_wrapped_rad is None:
-            self._continuous_rad = float(wrapped_rad)
+            near = self._near_rad
+            self._continuous_rad = float(wrapped_rad) if near is None else near + wrap_pi(wrapped_rad - near)
         else:
             self._continuous_rad += wrap_pi(wrapped_rad - self._last_wrapped_rad)
         self._last_wrapped_rad = float(wrapped_rad)

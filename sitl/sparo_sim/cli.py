@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated estimator ready (arming allowed) after S s (default 5)")
     p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
     p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--events-log", metavar="FILE",
+                   help="append the gripper's and collisions' events as JSON lines (sim and wall time)")
     p.add_argument("--param-names", choices=(NAMES_4_8, NAMES_LEGACY), default=NAMES_4_8,
                    help="ArduCopter 4.8 parameter names (default) or the pre-4.8 ones")
     p.add_argument("--stream-default", action="store_true",
@@ -78,7 +80,7 @@ def main(argv=None) -> int:
                        payload_kg=args.payload_kg, wind_ned_m_s=wind, faults=args.fault,
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
                        stream_default=args.stream_default,
-                       origin="ground" if args.ground_origin else "vehicle")
+                       origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log)
     try:
         sim = Simulator(config)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:

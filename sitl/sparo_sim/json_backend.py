@@ -71,6 +71,7 @@ import socket
 import struct
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -294,7 +295,8 @@ class JsonBackend:
                  physics_rate_hz: float = DEFAULT_PHYSICS_RATE_HZ, motor_model: MotorModel | None = None,
                  send_battery: bool = True, send_wind: bool = True,
                  reset_physics: Callable[[object], None] | None = None,
-                 truth_port: int | None = None, truth_host: str = "127.0.0.1") -> None:
+                 truth_port: int | None = None, truth_host: str = "127.0.0.1",
+                 events_log: str | None = None, fast_boot_s: float | None = None) -> None:
         if not physics_rate_hz > 10.0:  # SIM_JSON only advances its clock for steps under 0.1 s
             raise ValueError("physics_rate_hz must be above 10 Hz: ArduPilot ignores steps of 0.1 s or more")
         if physics_rate_hz < 400.0:
@@ -324,12 +326,27 @@ class JsonBackend:
         if truth_port is not None:
             from sparo_sim.truth import TruthServer
             self.truth = TruthServer(self, truth_host, truth_port)
+        self.events = None
+        if events_log:
+            from sparo_sim.event_log import EventLog
+            self.events = EventLog(physics, events_log)
+        # Lockstep lets ArduPilot run as fast as both sides manage (min(--speedup, ours)). Its
+        # estimator needs ~40 s of simulated time before arming, in which nothing physical happens;
+        # a flight, though, must run at 1x: the companion streams setpoints by the wall clock, and
+        # its 1 Hz heartbeats more than FS_GCS_TIMEOUT apart in simulated time raise ArduCopter's
+        # GCS failsafe ("Arm: GCS failsafe on"). So, optionally, free-running for the first
+        # fast_boot_s of simulated time (or until the motors first leave the disarmed PWM), then
+        # paced to real time by holding our replies back.
+        self.fast_boot_s = fast_boot_s
+        self._pace_anchor: tuple[float, float] | None = None   # (wall monotonic, timestamp) at 1x start
 
     # -- life cycle --------------------------------------------------------------------------
     def close(self) -> None:
         self.sock.close()
         if self.truth is not None:
             self.truth.close()
+        if self.events is not None:
+            self.events.close()
 
     def __enter__(self) -> "JsonBackend":
         return self
@@ -414,8 +431,30 @@ class JsonBackend:
         self._check_rate(pkt.frame_rate_hz)
         self.step(pkt.pwm_us)
         self._last_reply = self.reply_line()
+        if self.fast_boot_s is not None:
+            self._pace(pkt.pwm_us)
         self._send(self._last_reply, addr)
         return 1
+
+    ARMED_PWM_US = 1050   # above the disarmed 1000 us: ArduCopter's armed idle is ~1100 (MOT_SPIN_ARM)
+
+    def _pace(self, pwm_us: Sequence[int]) -> None:
+        """Hold the reply back so that simulated time runs at 1x after the fast boot."""
+        now = time.monotonic()
+        if self._pace_anchor is None:
+            armed = max(pwm_us[:4], default=0) > self.ARMED_PWM_US
+            if self.timestamp_s < self.fast_boot_s and not armed:
+                return
+            self._pace_anchor = (now, self.timestamp_s)
+            log.info("json backend: real time from t=%.2f s (%s)", self.timestamp_s,
+                     "motors armed" if armed else "end of the fast boot")
+            return
+        wall0, ts0 = self._pace_anchor
+        ahead_s = (self.timestamp_s - ts0) - (now - wall0)
+        if ahead_s > 0.002:
+            time.sleep(ahead_s)
+        elif ahead_s < -0.25:   # far behind (overloaded machine): re-anchor rather than burst
+            self._pace_anchor = (now, self.timestamp_s)
 
     def step(self, pwm_us: Sequence[int]) -> None:
         """The frame pipeline: faults -> PWM to thrust -> one fixed physics step -> time."""
@@ -426,6 +465,8 @@ class JsonBackend:
         ph.step(self.dt_s, fractions)
         self._steps_this_run += 1
         self.stats.frames_stepped += 1
+        if self.events is not None:
+            self.events.poll()
 
     def reply_line(self) -> bytes:
         """The physics state as ArduPilot's JSON line (sanitised: never NaN)."""
@@ -587,7 +628,8 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
                      wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
                      start_perched: str | None = None, origin: str = "vehicle", send_battery: bool = True,
                      faults: Sequence[str] = (), motor_model: MotorModel | None = None, port: int | None = None,
-                     should_stop: Callable[[], bool] | None = None, handle_signals: bool = True) -> int:
+                     should_stop: Callable[[], bool] | None = None, handle_signals: bool = True,
+                     events_log: str | None = None, fast_boot_s: float | None = None) -> int:
     """Build the physics from the mission and serve ArduPilot until SIGINT/SIGTERM (or
     ``should_stop()``). Returns a process exit code (0 = clean stop, 2 = cannot start)."""
     try:
@@ -595,7 +637,8 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
                                              seed=seed, start_perched=start_perched, origin=origin)
         backend = JsonBackend(physics, instance=instance, port=port, physics_rate_hz=physics_rate_hz,
                               motor_model=motor_model, send_battery=send_battery,
-                              reset_physics=start_state, truth_port=truth_port)
+                              reset_physics=start_state, truth_port=truth_port, events_log=events_log,
+                              fast_boot_s=fast_boot_s)
         for spec in faults:  # only grip-no-close / grip-no-open act on the physics
             backend.faults.add(spec)
     except (OSError, ValueError, KeyError) as exc:  # FaultSpecError is a ValueError
@@ -643,6 +686,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "rests, ArduCopter's EKF origin, the ground 0.117 m below)")
     g.add_argument("--no-battery", action="store_true",
                    help="do not send our battery model (SITL then simulates SIM_BATT_VOLTAGE)")
+    g.add_argument("--fast-boot", type=float, metavar="S",
+                   help="run as fast as ArduPilot's --speedup allows for the first S s of simulated time "
+                        "(or until the motors arm), then at 1x: a companion streams by the wall clock")
 
 
 def main_from_args(args: argparse.Namespace) -> int:
@@ -660,7 +706,9 @@ def main_from_args(args: argparse.Namespace) -> int:
                             payload_kg=getattr(args, "payload_kg", 0.0) or 0.0, wind_ned_m_s=wind,
                             seed=getattr(args, "seed", 0) or 0, start_perched=args.start_perched,
                             origin="ground" if args.ground_origin else "vehicle",
-                            send_battery=not args.no_battery, faults=getattr(args, "fault", None) or ())
+                            send_battery=not args.no_battery, faults=getattr(args, "fault", None) or (),
+                            events_log=getattr(args, "events_log", None),
+                            fast_boot_s=args.fast_boot)
 
 
 def _parse_wind(text: str) -> tuple[float, float, float]:
@@ -680,6 +728,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
     p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--events-log", metavar="FILE", help="gripper/collision events as JSON lines")
     add_arguments(p)
     return p
 

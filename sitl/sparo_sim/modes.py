@@ -222,7 +222,7 @@ class BrakeMode(LoiterMode):
 
 
 class LandMode(Mode):
-    """Hold horizontal position, descend (WP_SPD_DN high, LAND_SPD_MS below LAND_ALT_LOW), disarm."""
+    """Hold horizontal position, descend (WP_SPD_DN high, LAND_SPD_MS below LAND_ALT_LOW_M), disarm."""
 
     number, name = LAND, "LAND"
     is_landing = True
@@ -236,7 +236,7 @@ class LandMode(Mode):
 
     def descent_speed_m_s(self) -> float:
         height_m = self.ap.home_ned_m[2] - self.ap.state.pos_ned_m[2]
-        low_m = self.ap.params["LAND_ALT_LOW"] / 100.0
+        low_m = self.ap.params["LAND_ALT_LOW_M"]
         return self.ap.params["LAND_SPD_MS"] if height_m < low_m else self.ap.params["WP_SPD_DN"]
 
     def run(self, dt_s):
@@ -253,7 +253,7 @@ class LandMode(Mode):
 
 
 class RtlMode(Mode):
-    """Climb to RTL_ALT (if lower), fly home at WP_SPD, loiter RTL_LOIT_TIME, then land as LAND does."""
+    """Climb to RTL_ALT_M (if lower), fly home at WP_SPD, loiter RTL_LOIT_TIME, then land as LAND does."""
 
     number, name = RTL, "RTL"
     requires_position = True
@@ -262,7 +262,7 @@ class RtlMode(Mode):
     def init(self) -> bool:
         s = self.ap.state
         home = self.ap.home_ned_m
-        rtl_down_m = home[2] - self.ap.params["RTL_ALT"] / 100.0
+        rtl_down_m = home[2] - self.ap.params["RTL_ALT_M"]
         self.return_down_m = min(s.pos_ned_m[2], rtl_down_m)  # never descend for the return leg
         self.ref = KinematicReference.at(stopping_point(s.pos_ned_m, s.vel_ned_m_s, self.ap.params["WP_ACC"]))
         self.yaw_rad = yaw_of(s.quat_wxyz)

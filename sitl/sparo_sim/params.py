@@ -53,8 +53,10 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("WP_ACC", "WPNAV_ACCEL", 2.5, legacy_scale=100.0, doc="m/s/s horizontal accel (legacy cm/s/s)"),
     ParamDef("PILOT_SPD_UP", "PILOT_SPEED_UP", 2.5, legacy_scale=100.0, doc="m/s (legacy cm/s)"),
     ParamDef("LAND_SPD_MS", "LAND_SPEED", 0.5, legacy_scale=100.0, doc="m/s final descent (legacy cm/s)"),
-    ParamDef("LAND_ALT_LOW", "LAND_ALT_LOW", 1000, INT16, doc="cm: below this LAND descends at LAND_SPD_MS"),
-    ParamDef("RTL_ALT", "RTL_ALT", 1500, INT32, doc="cm above home for the return leg"),
+    ParamDef("LAND_ALT_LOW_M", "LAND_ALT_LOW", 10.0, legacy_scale=100.0, legacy_wire_type=INT16,
+             doc="m: below this LAND descends at LAND_SPD_MS (legacy cm)"),
+    ParamDef("RTL_ALT_M", "RTL_ALT", 15.0, legacy_scale=100.0, legacy_wire_type=INT32,
+             doc="m above home for the return leg (legacy cm)"),
     ParamDef("RTL_LOIT_TIME", "RTL_LOIT_TIME", 5000, INT32, doc="ms loiter above home before the RTL descent"),
     ParamDef("DISARM_DELAY", "DISARM_DELAY", 10, INT8, doc="s landed with throttle low before auto-disarm"),
     # 4.8: the attitude controller's ATC_ANGLE_MAX, a float in degrees; up to 4.6 ANGLE_MAX (cdeg)

@@ -39,6 +39,7 @@ class SimConfig:
     # ArduCopter's EKF origin, the ground rest_height_m (~0.117 m) below it (NED z = +0.117), the
     # same frame as the ArduPilot JSON backend's. "ground": the ground at z = 0 (before 2026-12-13).
     origin: str = "vehicle"
+    events_log: str | None = None  # JSON Lines of gripper/collision events (sparo_sim.event_log)
 
 
 def controller_params(params: ParamTable):
@@ -89,6 +90,10 @@ class Simulator:
         if config.truth_port is not None:
             from sparo_sim.truth import TruthServer
             self.truth = TruthServer(self, config.truth_host, config.truth_port)
+        self.events = None
+        if config.events_log:
+            from sparo_sim.event_log import EventLog
+            self.events = EventLog(self.physics, config.events_log)
         self.steps = 0
         self.motor_fractions = (0.0,) * len(self.physics.frame.motors)
 
@@ -109,6 +114,8 @@ class Simulator:
                          None if target is None else self.controller.limit_throttle_lower)
         ph.step(self.dt_s, self.motor_fractions)
         self.steps += 1
+        if self.events is not None:
+            self.events.poll()
         if self.truth is not None and self.steps % TRUTH_POLL_EVERY_STEPS == 0:
             self.truth.poll()
 
@@ -138,6 +145,8 @@ class Simulator:
             self.link.close()
         if self.truth is not None:
             self.truth.close()
+        if self.events is not None:
+            self.events.close()
 
     # ------------------------------------------------------------------ in-process helpers
     def inject_fault(self, spec: str) -> None:

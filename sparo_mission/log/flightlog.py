@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sparo_mission.frames import yaw_from_quat
 from sparo_mission.types import PositionTarget, RateThrustTarget, VehicleState
 
 _dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":"), default=str).encode
@@ -121,6 +122,9 @@ class FlightLog:
                 fields["yaw_rate_deg_s"] = math.degrees(sp.yaw_rate_rad_s)
         else:
             fields = {"type": "rate_thrust", "w": list(sp.w_rad_s), "thrust_n": sp.thrust_n}
+            if sp.q is not None:   # attitude target: its heading is the yaw reference of Fig. 12
+                fields["q"] = list(sp.q)
+                fields["yaw_deg"] = math.degrees(yaw_from_quat(sp.q))
         fields.update(extra)
         self.write("setpoint", t_s=t_s, **fields)
 

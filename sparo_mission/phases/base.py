@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Protocol
 
-from sparo_mission.frames import YawUnwrapper, wrap_pi  # noqa: F401  (re-exported for the phases)
+from sparo_mission.frames import YawUnwrapper, level_quat, wrap_pi  # noqa: F401  (re-exported for the phases)
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
 
@@ -36,6 +36,7 @@ class MissionData:
     contact: dict[str, Any] = field(default_factory=dict)
     t_open_s: float | None = None    # measured opening time t_o
     yaw_unwrapped_rad: float = 0.0   # continuous yaw at the end of yaw_open
+    perched_yaw_rad: float | None = None  # heading of the level attitude held while attached
     aborting: bool = False
     outcome: str = "completed"       # "completed" | "aborted" | "failed"
     reason: str = ""
@@ -200,13 +201,62 @@ def linear_move(p0_m: Vec3, p1_m: Vec3, speed_m_s: float, yaw_rad: float) -> tup
     return source, dur_s
 
 
-def thrust_ramp(f0_n: float, f1_n: float, ramp_s: float,
-                yaw_rate_rad_s: float = 0.0) -> Source:
-    """Zero roll/pitch rates, yaw rate as given, thrust ramped linearly f0 -> f1 over ramp_s."""
+def perched_heading(ctx: PhaseContext) -> float:
+    """The heading held (level) while attached: the one at contact, else the current one."""
+    yaw = ctx.data.perched_yaw_rad
+    return ctx.state.yaw_rad if yaw is None else yaw
+
+
+class YawRamp:
+    """Level attitude whose heading turns at `rate_rad_s` from `yaw0_rad` (unwrapped), at a thrust
+    of `thrust_n`, leading the measured heading by at most `lead_max_rad`.
+
+    The lead limit is what keeps a stalled yaw (the gripper's hard stop) from piling up: with
+    body rates alone ArduCopter integrates the commanded rate into its attitude target whether the
+    body turns or not, so after a 1 s stall at 45 deg/s its target is 45 deg ahead and a reverse
+    command first has to eat that up (measured: the unwind started 1.7 s late). Here the target
+    never runs more than the lead ahead: enough error for full yaw torque, nothing to unwind.
+    `heading_rad` is the commanded (unwrapped) heading; the feed-forward rate is its change."""
+
+    def __init__(self, ctx: PhaseContext, thrust_n: float, yaw0_rad: float, rate_rad_s: float,
+                 lead_max_rad: float):
+        self._ctx = ctx
+        self.thrust_n = thrust_n
+        self.rate_rad_s = rate_rad_s
+        self.lead_max_rad = lead_max_rad
+        self._unwrap = YawUnwrapper(ctx.state.yaw_rad, near_rad=yaw0_rad)   # continuous with yaw0
+        self.heading_rad = yaw0_rad
+        self._t_last: float | None = None
+
+    def __call__(self, t_s: float) -> Setpoint:
+        measured = self._unwrap.update(self._ctx.state.yaw_rad)
+        dt = 0.0 if self._t_last is None else max(0.0, t_s - self._t_last)
+        self._t_last = t_s
+        before = self.heading_rad
+        cmd = before + self.rate_rad_s * dt
+        if self.rate_rad_s > 0.0:
+            cmd = min(cmd, measured + self.lead_max_rad)
+        elif self.rate_rad_s < 0.0:
+            cmd = max(cmd, measured - self.lead_max_rad)
+        self.heading_rad = cmd
+        rate = (cmd - before) / dt if dt > 0.0 else self.rate_rad_s
+        return RateThrustTarget(w_rad_s=(0.0, 0.0, rate), thrust_n=self.thrust_n,
+                                q=level_quat(wrap_pi(cmd)))
+
+
+def level_thrust(f0_n: float, f1_n: float, ramp_s: float, yaw_rad: float) -> Source:
+    """Level attitude at heading yaw_rad, thrust ramped linearly f0 -> f1 over ramp_s.
+
+    An explicit attitude target, not zero rates: a vehicle held by the claws swings about the
+    target, and ArduCopter's rate-integrated attitude target would keep whatever lean it had when
+    the claws closed, fighting the swing. Level is where a hanging vehicle comes to rest (body z
+    along the line from the target's axis through the tip), so the attitude controller damps
+    the swing instead."""
+    q = level_quat(yaw_rad)
 
     def source(t_s: float) -> Setpoint:
         s = 1.0 if ramp_s <= 0 else min(1.0, max(0.0, t_s / ramp_s))
-        return RateThrustTarget(w_rad_s=(0.0, 0.0, yaw_rate_rad_s), thrust_n=f0_n + (f1_n - f0_n) * s)
+        return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=f0_n + (f1_n - f0_n) * s, q=q)
 
     return source
 

@@ -9,7 +9,9 @@ open it: the mission fails and the reaction is to stay perched.
 """
 from __future__ import annotations
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, hover_thrust_n, perched_thrust_n, thrust_ramp, ticks
+from sparo_mission.phases.base import (
+    PhaseContext, PhaseResult, hover_thrust_n, level_thrust, perched_heading, perched_thrust_n, ticks,
+)
 
 RAMP_S = 0.5
 
@@ -19,7 +21,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     hover = hover_thrust_n(ctx)
     f_from = m.perch.confirm_thrust_fraction * hover
     f_dwell = perched_thrust_n(ctx)
-    ctx.stream(thrust_ramp(f_from, f_dwell, RAMP_S))
+    ctx.stream(level_thrust(f_from, f_dwell, RAMP_S, perched_heading(ctx)))
     async for t in ticks():
         if not ctx.state.armed:
             ctx.event("disarmed_while_perched", target=target.name, elapsed_s=t)

@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, hold_position, hover_thrust_n, norm, perched_thrust_n, thrust_ramp, ticks, wait_for,
+    PhaseContext, PhaseResult, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n, ticks, wait_for,
 )
 from sparo_mission.phases.land import land_and_wait
 
@@ -76,7 +76,8 @@ async def stay(ctx: PhaseContext) -> PhaseResult:
     f_idle = perched_thrust_n(ctx)
     f_now = ctx.last_thrust_n if ctx.last_thrust_n is not None else hover
     z0 = ctx.state.p_m[2]
-    ctx.stream(thrust_ramp(f_now, f_idle, STAY_RAMP_S))
+    # level at the heading it has now: turning back to the perch heading would wind the cable
+    ctx.stream(level_thrust(f_now, f_idle, STAY_RAMP_S, ctx.state.yaw_rad))
     async for t in ticks():
         st = ctx.state
         if z0 - st.p_m[2] > STAY_DROP_M:

@@ -1,95 +1,177 @@
-"""Perch: detect contact, then confirm that the gripper holds by taking the thrust away.
+"""Perch: the last centimetres open-loop, contact from the stop, then confirm that the claws hold.
 
-Contact (the closure signature, watched from T - lead until T + margin):
-  - the tip is at the anchor (within the target radius plus CONTACT_NEAR_M),
-  - the setpoint still pushes: commanded tip above the measured tip by CONTACT_PUSH_M,
-  - the tip has stopped: its speed below CONTACT_SPEED_M_S for CONTACT_HOLD_S. The *tip*, not
-    the body: a closed gripper is a pivot, and the body keeps swinging about it.
-Confirm: zero body rates, thrust ramped from hover down to `confirm_thrust_fraction` of hover;
-a vehicle hanging from a closed gripper stays up (it sags a few cm as the claws seat and it
-swings under the target, but z stays within CONFIRM_DROP_M of where it touched); a free one
-falls (at 30 % of hover thrust 10 cm take 0.17 s) and is caught at once with a position hold.
+Why not position control to the end (measured on ArduCopter 4.8's own flight code, over our
+physics): GUIDED's position controller (AC_PosControl: jerk-limited shaping of the target, P on
+position, PID with an integrator on velocity, lean angles from acceleration) keeps pushing the tip
+towards a target above the anchor after the claws have closed. The closed claws make the body a
+pendulum about the target: the controller's lean demands swing it round the target axis (body
+rates to +-290 deg/s within 0.1 s of closure), the tip circles the target and never looks
+"stopped", and the push integrator drives the tip up round the side (6.5 cm above the anchor).
+So:
+
+1. Track the planned trajectory (position + velocity + acceleration, the approach's source keeps
+   running) until the tip is FINAL_ASCENT_M below the target's underside, within CAPTURE_M of it
+   sideways (or the trajectory is over).
+2. Final ascent: the plan's own attitude, body rates and thrust (the NLP's state, eq. 4) until
+   T, then a level attitude at the planned heading and FINAL_ASCENT_THRUST_FRACTION x hover
+   (SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3: no position loop at all). The plan decelerates
+   to the contact speed over these centimetres (switching to a constant thrust instead, the
+   claws hit at 0.7 m/s instead of 0.3); after T a free vehicle keeps rising a little faster,
+   and nothing pulls the body sideways when the claws close.
+3. Contact = the climb stops at the target: the mean vertical speed over CONTACT_STOP_S below
+   CONTACT_STOP_M_S while the tip is within CONTACT_NEAR_M of the anchor and a climb is
+   commanded. A mean, because the body bounces on the impact (+-0.14 m/s in the first 0.1 s).
+   A free vehicle at >= 0.3 m/s and >= hover thrust cannot stop by itself, so this is the impact
+   (closure follows 44 ms later, or the impact stopped us even if the claws did not close: the
+   confirm tells). Not the estimated position: ArduCopter's EKF position drifts by 5-7 cm in
+   the second after the impact (the accelerometers' spike), while its velocity settles at once.
+   Miss = the tip rose PASS_ABOVE_M past the target's top (it went by), or the final ascent took
+   longer than FINAL_ASCENT_MAX_S: caught with a position hold where it is.
+4. Confirm: level attitude, thrust ramped from the ascent thrust to confirm_thrust_fraction of
+   hover; a vehicle hanging from closed claws stays up (it sags a few cm as the claws seat and it
+   swings under the target, but z stays within CONFIRM_DROP_M of where it stopped); a free one
+   falls (at 30 % of hover 10 cm take 0.17 s) and is caught at once with a position hold.
 """
 from __future__ import annotations
 
-from sparo_mission.types import Vec3
+import math
+
+from sparo_mission.types import RateThrustTarget, Setpoint, Vec3
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, hold_position, hover_thrust_n, norm, now_s, rotate, sub, thrust_ramp,
-    ticks, tip_m,
+    PhaseContext, PhaseResult, Source, hold_position, hover_thrust_n, level_quat, level_thrust, norm, now_s,
+    sub, ticks, tip_m, wrap_pi,
 )
 
-CONTACT_NEAR_M = 0.08
-CONTACT_PUSH_M = 0.02
-CONTACT_SPEED_M_S = 0.12
-CONTACT_HOLD_S = 0.15
-CONFIRM_DROP_M = 0.10     # a held vehicle sags a few cm (compliant claws, swing); a free one falls
-TIP_SPEED_SPAN_S = 0.1
-SURFACE_M = 0.015          # tip this close to the surface counts as touching it (report)
+FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
+CAPTURE_M = 0.06                  # ... if the tip is this close to the target's axis sideways
+FINAL_ASCENT_THRUST_FRACTION = 1.05
+FINAL_ASCENT_MAX_S = 1.0          # 10 cm at >= 0.3 m/s take 0.33 s: much longer means it stalled short
+CONTACT_NEAR_M = 0.08             # tip this close to the target's surface: the stop is the impact
+CONTACT_STOP_M_S = 0.12           # "stopped": mean upward speed below this ...
+CONTACT_STOP_S = 0.08             # ... over this long (>= 4 telemetry samples at 50 Hz)
+PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss
+CONFIRM_DROP_M = 0.10             # a held vehicle sags a few cm (compliant claws, swing); a free one falls
+SURFACE_M = 0.015                 # tip this close to the surface counts as touching it (report)
 
 
-def _commanded_tip_z(traj, m, t_traj_s: float, push_m: float) -> float:
-    """Height of the tip the setpoint asks for: the trajectory's, then the push after T."""
+def _across(target, v: Vec3) -> float:
+    """Horizontal component of `v` perpendicular to the target's axis (the claws close across it)."""
+    ax, ay = math.cos(target.axis_rad), math.sin(target.axis_rad)
+    return abs(-ay * v[0] + ax * v[1])
+
+
+def _at_final_ascent(target, tip: Vec3) -> bool:
+    err = sub(tip, target.anchor_m)
+    r = target.diameter_m / 2.0
+    return err[2] >= -(r + FINAL_ASCENT_M) and _across(target, err) <= CAPTURE_M
+
+
+def final_ascent_source(traj, t_switch_s: float, yaw_final_rad: float, after_thrust_n: float) -> Source:
+    """The plan's attitude, body rates and thrust from trajectory time t_switch_s to T (the
+    NLP's own open-loop inputs), then level at yaw_final_rad with after_thrust_n."""
     T = traj.duration_s
-    s = traj.sample(min(t_traj_s, T))
-    z = s.p_m[2] + rotate(s.q_wxyz, m.gripper.tip_offset_m)[2]
-    if t_traj_s > T:
-        z += min(push_m, (t_traj_s - T) * m.planner.contact_speed_m_s)
-    return z
+    after = RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=after_thrust_n, q=level_quat(yaw_final_rad))
+
+    def source(t_s: float) -> Setpoint:
+        t = t_switch_s + t_s
+        if t >= T:
+            return after
+        s = traj.sample(t)
+        return RateThrustTarget(w_rad_s=s.w_rad_s, thrust_n=s.thrust_n, q=s.q_wxyz)
+
+    return source
+
+
+class StopDetector:
+    """Mean of the vertical speed over the last `span_s` (telemetry samples)."""
+
+    def __init__(self, span_s: float):
+        self.span_s = span_s
+        self.samples: list[tuple[float, float]] = []
+
+    def update(self, t_s: float, v_up_m_s: float) -> float | None:
+        """The mean once the window spans at least span_s, else None."""
+        self.samples.append((t_s, v_up_m_s))
+        while len(self.samples) > 1 and self.samples[1][0] <= t_s - self.span_s:
+            self.samples.pop(0)
+        if t_s - self.samples[0][0] < self.span_s * 0.99:
+            return None
+        return sum(v for _, v in self.samples) / len(self.samples)
+
+    def reset(self) -> None:
+        self.samples.clear()
+
+
+def _record(st, err: Vec3, t_traj_s: float) -> dict:
+    return {"speed_m_s": norm(st.v_m_s), "v_m_s": list(st.v_m_s), "tip_error_m": list(err),
+            "tip_error_norm_m": norm(err), "t_traj_s": t_traj_s}
 
 
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     traj = data.trajectory
     anchor = target.anchor_m
+    r = target.diameter_m / 2.0
     deadline_s = data.traj_started_s + traj.duration_s + m.perch.contact_timeout_margin_s
-    near_m = target.diameter_m / 2.0 + CONTACT_NEAR_M
-    push_m = m.perch.push_above_anchor_m
+    hover = hover_thrust_n(ctx)
+    ascent_thrust = FINAL_ASCENT_THRUST_FRACTION * hover
+    yaw_final = wrap_pi(traj.sample(traj.duration_s).yaw_rad)
 
-    touch = None          # speed, tip error at the first sample near the anchor
-    surface = None        # ... and at the first sample on the target's surface
-    stalled_since = None
-    tips: list[tuple[float, Vec3]] = []
+    touch = surface = None        # first sample near the anchor / on the target's surface (report)
+    ascent_since = None           # final ascent started (monotonic s)
+    stop = StopDetector(CONTACT_STOP_S)
     async for _ in ticks():
         st = ctx.state
         now = now_s()
         tip = tip_m(ctx, st)
-        tips.append((now, tip))
-        while len(tips) > 2 and tips[1][0] <= now - TIP_SPEED_SPAN_S:
-            tips.pop(0)
-        tip_speed = norm(sub(tip, tips[0][1])) / max(now - tips[0][0], 1e-3)
         err = sub(tip, anchor)
-        speed = norm(st.v_m_s)
-        near = norm(err) < near_m
         t_traj = now - data.traj_started_s
-        pushing = _commanded_tip_z(traj, m, t_traj, push_m) - tip[2] > CONTACT_PUSH_M
+        near = norm(err) < r + CONTACT_NEAR_M
         if near and touch is None:
-            touch = {"speed_m_s": speed, "v_m_s": list(st.v_m_s), "tip_error_m": list(err), "t_traj_s": t_traj}
-        if surface is None and norm(err) < target.diameter_m / 2.0 + SURFACE_M:
-            # the tip reaches the target's surface: the impact the gripper closes on
-            surface = {"speed_m_s": speed, "v_m_s": list(st.v_m_s), "tip_error_m": list(err),
-                       "tip_error_norm_m": norm(err), "t_traj_s": t_traj}
-        if near and pushing and tip_speed < CONTACT_SPEED_M_S and now - tips[0][0] >= TIP_SPEED_SPAN_S / 2:
-            stalled_since = stalled_since or now
-            if now - stalled_since >= CONTACT_HOLD_S:
-                break
-        else:
-            stalled_since = None
-        if now > deadline_s:
-            ctx.event("no_contact", target=target.name, tip_error_m=list(err), speed_m_s=speed,
-                      tip_speed_m_s=tip_speed)
-            return PhaseResult("missed", "no contact by T + margin")
+            touch = _record(st, err, t_traj)
+        if surface is None and norm(err) < r + SURFACE_M:
+            surface = _record(st, err, t_traj)
 
+        if ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
+            if _across(target, err) <= CAPTURE_M:
+                ascent_since = now
+                ctx.stream(final_ascent_source(traj, t_traj, yaw_final, ascent_thrust))
+                ctx.event("final_ascent", target=target.name, tip_error_m=list(err), v_m_s=list(st.v_m_s),
+                          t_traj_s=t_traj, thrust_n=ascent_thrust)
+
+        # the climb stopped at the target: the impact (whichever control is active). Only while
+        # a climb is commanded: the position push after T itself ends in a stop.
+        climbing = ascent_since is not None or (
+            t_traj < traj.duration_s and traj.sample(t_traj).v_m_s[2] > 2 * CONTACT_STOP_M_S)
+        mean_v_up = stop.update(now, st.v_m_s[2]) if near and climbing else stop.reset()
+        if mean_v_up is not None and mean_v_up < CONTACT_STOP_M_S:
+            break
+
+        why = None
+        if ascent_since is not None and err[2] > r + PASS_ABOVE_M:
+            why = f"the tip went {err[2] - r:.2f} m past the top of the target"
+        elif ascent_since is not None and now - ascent_since > FINAL_ASCENT_MAX_S:
+            why = f"no contact {FINAL_ASCENT_MAX_S:.1f} s into the final ascent"
+        elif now > deadline_s:
+            why = "no contact by T + margin"
+        if why:
+            ctx.stream(hold_position(st.p_m, st.yaw_rad))      # catch it where it is
+            ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
+                      speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
+            return PhaseResult("missed", why)
+
+    # contact: from now on never a position target until released (a pendulum about the target)
+    ctx.stream(level_thrust(ascent_thrust, ascent_thrust, 0.0, yaw_final))
     data.attached = True
-    data.contact = {"tip_error_m": list(err), "tip_error_norm_m": norm(err), "speed_m_s": speed,
-                    "tip_speed_m_s": tip_speed, "touch": touch, "surface": surface, "t_traj_s": t_traj, "T_s": traj.duration_s}
+    data.contact = {**_record(st, err, t_traj), "mean_v_up_m_s": mean_v_up,
+                    "final_ascent": ascent_since is not None, "touch": touch, "surface": surface,
+                    "T_s": traj.duration_s}
     ctx.event("contact", target=target.name, **data.contact)
 
     # Confirm: take the thrust away; if it stays up, the gripper holds.
-    hover = hover_thrust_n(ctx)
     low = m.perch.confirm_thrust_fraction * hover
-    z_contact = ctx.state.p_m[2]
-    ramp_s = m.perch.confirm_duration_s / 2.0
-    ctx.stream(thrust_ramp(hover, low, ramp_s))
+    z_contact = st.p_m[2]
+    ctx.stream(level_thrust(ascent_thrust, low, m.perch.confirm_duration_s / 2.0, yaw_final))
     async for t in ticks():
         st = ctx.state
         drop = z_contact - st.p_m[2]
@@ -101,5 +183,6 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             return PhaseResult("missed", f"confirm failed: dropped {drop:.2f} m at reduced thrust")
         if t >= m.perch.confirm_duration_s:
             break
+    data.perched_yaw_rad = yaw_final
     ctx.event("perch_confirmed", target=target.name, z_m=ctx.state.p_m[2], thrust_n=low)
     return PhaseResult("perched")

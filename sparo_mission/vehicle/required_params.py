@@ -154,6 +154,28 @@ def table(gcs_sysid: int = 1) -> list[RequiredParam]:
         RequiredParam("WP_SPD_DN", "WPNAV_SPEED_DN", 1.5,
                       "descent limit in Guided (retreat, detach)",
                       legacy_scale=100.0, unit="m/s", legacy_unit="cm/s", ok=_at_least(1.0), expect=">= 1.0 m/s"),
+        # -- how closely Guided follows a position+velocity+acceleration stream ---------------
+        # ModeGuided::posvelaccel_control_start hands WP_ACC / WP_ACC_Z to AC_PosControl, whose
+        # input_pos_vel_accel_* shapes its own target towards ours within those limits and the
+        # PSC jerk limits. At the defaults (2.5 / 1.0 m/s^2, 5 m/s^3) it cannot follow the
+        # planner's accelerations (a_max 4 m/s^2): measured approach RMS 0.09 m, and the climb
+        # arrives 0.1 m/s faster than planned.
+        RequiredParam("WP_ACC", "WPNAV_ACCEL", 5.0,
+                      "horizontal acceleration limit of Guided's path shaping: above the planner's "
+                      "a_max (4 m/s^2) so the planned trajectory is followed, not smoothed",
+                      legacy_scale=100.0, unit="m/s^2", legacy_unit="cm/s^2", ok=_at_least(4.0),
+                      expect=">= 4.0 m/s^2"),
+        RequiredParam("WP_ACC_Z", "WPNAV_ACCEL_Z", 5.0,
+                      "vertical acceleration limit of Guided's path shaping (default 1 m/s^2): above "
+                      "the planner's a_max (4 m/s^2)",
+                      legacy_scale=100.0, unit="m/s^2", legacy_unit="cm/s^2", ok=_at_least(4.0),
+                      expect=">= 4.0 m/s^2"),
+        RequiredParam("PSC_JERK_NE", "PSC_JERK_XY", 10.0,
+                      "horizontal jerk limit of Guided's path shaping (default 5 m/s^3)",
+                      unit="m/s^3", ok=_at_least(8.0), expect=">= 8 m/s^3"),
+        RequiredParam("PSC_JERK_D", "PSC_JERK_Z", 10.0,
+                      "vertical jerk limit of Guided's path shaping (default 5 m/s^3)",
+                      unit="m/s^3", ok=_at_least(8.0), expect=">= 8 m/s^3"),
         # 4.8 has the lean limit in the attitude controller, in degrees (ATC_ANGLE_MAX, default
         # 30; ANGLE_MAX does not exist there); up to 4.6 it is ANGLE_MAX in centidegrees.
         RequiredParam("ATC_ANGLE_MAX", "ANGLE_MAX", 40.0,

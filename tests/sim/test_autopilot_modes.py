@@ -104,7 +104,7 @@ def test_pilot_mode_change_fault_switches_to_loiter_which_holds(mission_path):
 def test_rtl_climbs_returns_home_and_lands(mission_path):
     sim = make_sim(mission_path)
     ap = sim.autopilot
-    ap.params.set("RTL_ALT", 400)  # cm
+    ap.params.set("RTL_ALT_M", 4.0)
     take_off(sim)
     ap.mode.set_destination((5.0, 0.0, -2.0))
     sim.run_for(6.0)

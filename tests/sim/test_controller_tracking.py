@@ -165,3 +165,37 @@ def test_mixer_gives_roll_pitch_priority_over_yaw_and_fits_the_throttle():
     # more roll than the motors can give: scaled to fit, still rolling right, nothing out of range
     out = ctl.mix(3.0, 0.0, 0.0, 0.39)
     assert out[1] > out[0] and all(0.0 <= x <= 1.0 for x in out) and ctl.debug.limits["rpy_scale"] < 1.0
+
+
+def test_event_log_records_the_closure_with_both_clocks(tmp_path):
+    """sparo_sim.event_log: one JSON line per gripper event, sim and wall time, ENU tip and velocity."""
+    from sparo_sim.event_log import EventLog, read_events
+
+    ph, ctl = hovering(z_m=-2.3, mission=CABLE)
+    log = EventLog(ph, tmp_path / "events.jsonl", clock=lambda: 1000.0 + ph.time_s, state_period_s=0.1)
+    fly(ph, ctl, lambda t: ControlTarget(pos_ned_m=(0.0, 0.0, -3.3), vel_ned_m_s=(0.0, 0.0, -0.3), yaw_rad=0.0),
+        4.0, on_step=lambda p: (log.poll(), p.gripper.attached_target is not None)[1])
+    log.close()
+    events = read_events(tmp_path / "events.jsonl")
+    gripper = [e for e in events if e["source"] == "gripper"]
+    assert [e["event"] for e in gripper] == ["triggered", "closed"]
+    closed = gripper[1]
+    assert closed["target"] == "cable" and closed["value"] == pytest.approx(0.044, abs=DT_S)
+    assert 0.0 <= closed["sim_s"] - closed["event_sim_s"] <= 1.5 * DT_S       # written after the step
+    assert closed["wall_s"] == pytest.approx(1000.0 + closed["sim_s"])
+    assert closed["tip_enu_m"][2] == pytest.approx(3.0 - 0.01, abs=0.02)      # under the 2 cm cable (ENU z up)
+    states = [e for e in events if e["source"] == "state"]
+    assert len(states) == pytest.approx(closed["sim_s"] / 0.1, abs=1.5)      # 10 Hz of true state
+    assert states[0]["p_enu_m"][2] == pytest.approx(2.3, abs=0.01)
+
+
+def test_event_log_failure_never_stops_the_physics(tmp_path, caplog):
+    from sparo_sim.event_log import EventLog
+
+    ph, ctl = hovering(z_m=-2.3, mission=CABLE)
+    log = EventLog(ph, tmp_path / "events.jsonl")
+    log._f.close()                                   # e.g. the disk went away
+    fly(ph, ctl, lambda t: ControlTarget(pos_ned_m=(0.0, 0.0, -3.3), yaw_rad=0.0), 4.0,
+        on_step=lambda p: (log.poll(), p.gripper.attached_target is not None)[1])
+    assert ph.gripper.attached_target == "cable"
+    assert sum("event log" in r.message for r in caplog.records) == 1

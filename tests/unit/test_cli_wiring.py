@@ -146,11 +146,15 @@ def test_arducopter_command_uses_the_repo_script_and_its_mavlink_port(tmp_path):
     script = app.find_sitl_script()
     assert script is not None and script.name == "run_arducopter_json.sh" and script.parent.name == "sitl"
     cmd, url = app.arducopter_command("/opt/ap/arducopter", "/m/branch.yaml", speedup=4.0)
+    # a fresh vehicle each time, the boot at the given speed-up, the flight at 1x
     assert cmd == ["bash", str(script), "/opt/ap/arducopter", "/m/branch.yaml", "--instance", "0", "--udp",
-                   "--speedup", "4"]
+                   "--wipe", "--fast-boot", "30", "--speedup", "4"]
     assert url == "udpin://127.0.0.1:14540"
-    cmd, url = app.arducopter_command("a", "m.yaml", sitl_script=tmp_path / "s.sh", instance=2, extra=["--wipe"])
-    assert cmd == ["bash", str(tmp_path / "s.sh"), "a", "m.yaml", "--instance", "2", "--udp", "--wipe"]
+    cmd, url = app.arducopter_command("a", "m.yaml", sitl_script=tmp_path / "s.sh", instance=2,
+                                      extra=["--events-log", "e.jsonl"])
+    assert cmd == ["bash", str(tmp_path / "s.sh"), "a", "m.yaml", "--instance", "2", "--udp", "--wipe",
+                   "--fast-boot", "30", "--speedup", f"{app.ARDUCOPTER_BOOT_SPEEDUP:g}", "--events-log",
+                   "e.jsonl"]
     assert url == "udpin://127.0.0.1:14560"
 
 
@@ -197,6 +201,8 @@ async def test_dry_run_arducopter_starts_the_script_and_flies_with_generous_time
     argv = record.read_text().splitlines()
     assert argv[:2] == [str(exe), str(default_mission_path())]
     assert "--speedup" in argv and argv[argv.index("--speedup") + 1] == "2.5"
+    assert argv[argv.index("--events-log") + 1] == str(tmp_path / "log" / "sim-events.jsonl")
+    assert "--wipe" in argv and argv[argv.index("--fast-boot") + 1] == "30"
     assert argv[-1] == f"PYTHON={sys.executable}"                               # the venv has sparo_sim
     assert any("ArduCopter SITL" in x for x in lines) and any("~40 s" in x for x in lines)
 

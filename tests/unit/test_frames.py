@@ -225,3 +225,10 @@ def test_roll_right_in_frd_is_roll_right_in_flu():
 def test_normalize_rejects_zero():
     with pytest.raises(ValueError):
         F.quat_normalize((0.0, 0.0, 0.0, 0.0))
+
+
+def test_yaw_unwrapper_continues_an_earlier_unwrapped_yaw():
+    """A later phase (unwind) continues the yaw-open's unwrapped yaw: 1.5 rad + a full turn."""
+    u = F.YawUnwrapper(F.wrap_pi(1.5 + 2 * math.pi + 0.1), near_rad=1.5 + 2 * math.pi)
+    assert u.value_rad == pytest.approx(1.6 + 2 * math.pi)
+    assert u.update(F.wrap_pi(1.6 + 2 * math.pi - 0.3)) == pytest.approx(1.3 + 2 * math.pi)
