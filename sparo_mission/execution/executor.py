@@ -54,7 +54,7 @@ PHASE_RUN: dict[str, Callable[[Any], Any]] = {
 # phases whose log line names the target
 _TARGET_STATES = {"approach", "perch", "retreat", "dwell", "release.yaw_open", "release.unwind", "detach", "stay"}
 
-# events written to the log but not shown to the operator (echo, live status)
+# events written to the log but not shown to the operator (live status)
 _QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
 
 MONITOR_PERIOD_S = 0.02
@@ -202,8 +202,7 @@ class Executor:
     """Flies one mission over `port` (a VehiclePort). `await run()` returns the exit code."""
 
     def __init__(self, mission: Mission, port: Any, log: Any, planner: Any, *,
-                 connect_url: str | None = None, connect_timeout_s: float = 30.0,
-                 echo: Callable[[str], None] | None = None, rate_hz: float = 100.0,
+                 connect_url: str | None = None, connect_timeout_s: float = 30.0, rate_hz: float = 100.0,
                  watchdog_thread: bool = True, configure_parameters: bool = False,
                  observer: Any = None, on_end: Callable[[], None] | None = None):
         self.mission = mission
@@ -214,7 +213,6 @@ class Executor:
         self.connect_timeout_s = connect_timeout_s
         # dry run: bring the simulated vehicle's parameters to the required values before the checks
         self.configure_parameters = configure_parameters
-        self.echo = echo
         # live status (duck-typed: on_phase(name, target=None, **fields), on_event(name, **fields),
         # e.g. sparo_mission.status.StatusView); told every phase line and every shown event
         self.observer = observer
@@ -351,8 +349,6 @@ class Executor:
         if event in _QUIET_EVENTS:
             return
         self._observe("on_event", event, **fields)
-        if self.echo is not None:
-            self.echo(f"{self.log.now_s():7.2f}  event  {event}" + _brief(fields))
 
     def _observe(self, method: str, name: str, **fields: Any) -> None:
         if self.observer is None:
@@ -386,8 +382,6 @@ class Executor:
         self.log.phase(log_name, **fields)
         self._observe("on_phase", log_name, **fields)
         self.phases_seen.append(log_name)
-        if self.echo is not None:
-            self.echo(f"{self.log.now_s():7.2f}  phase  {log_name}" + _brief(fields))
 
     async def _on_exit(self, name: str, ev) -> None:
         await self._cancel_phase()
@@ -548,15 +542,3 @@ class Executor:
                 self.event("battery_low", battery_pct=pct, limit_pct=limit)
                 self._post_once("battery", "abort", reason=f"battery low ({pct:.0f} %)", outcome="failed")
 
-
-def _brief(fields: dict[str, Any]) -> str:
-    parts = []
-    for k, v in fields.items():
-        if isinstance(v, float):
-            v = f"{v:.3f}"
-        elif isinstance(v, (list, tuple)):
-            v = "[" + ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in v) + "]"
-        elif isinstance(v, dict):
-            continue
-        parts.append(f"{k}={v}")
-    return ("  " + " ".join(parts)) if parts else ""

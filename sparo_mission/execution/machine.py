@@ -78,8 +78,6 @@ PHASE_OF_STATE: dict[str, tuple[str, str | None]] = {
 
 FINAL_STATE = "done"
 
-# States in which the vehicle is (or may be) attached to the target: never dropped from here.
-PERCHED_STATES = frozenset({"dwell", "release.yaw_open", "release.unwind", "stay", "abort.stay"})
 # States before takeoff: nothing has flown yet.
 GROUND_STATES = frozenset({"idle", "preflight"})
 

@@ -5,7 +5,7 @@ import asyncio
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable, Protocol
+from typing import Any, Callable, Protocol
 
 from sparo_mission.frames import YawUnwrapper, wrap_pi  # noqa: F401  (re-exported for the phases)
 from sparo_mission.mission.config import Mission, Target
@@ -170,12 +170,6 @@ def hold_position(p_m: Vec3, yaw_rad: float) -> Source:
     return lambda t_s: sp
 
 
-def hold_position_yawing(p_m: Vec3, yaw_rate_rad_s: float) -> Source:
-    """Hold p_m while turning at a constant yaw rate (a yaw-rate position target)."""
-    sp = PositionTarget(p_m=tuple(p_m), yaw_rad=None, yaw_rate_rad_s=yaw_rate_rad_s)
-    return lambda t_s: sp
-
-
 def linear_move(p0_m: Vec3, p1_m: Vec3, speed_m_s: float, yaw_rad: float) -> tuple[Source, float]:
     """Straight line p0 -> p1 at constant speed (velocity feed-forward), then hold p1.
 
@@ -209,6 +203,3 @@ def thrust_ramp(f0_n: float, f1_n: float, ramp_s: float,
         return RateThrustTarget(w_rad_s=(0.0, 0.0, yaw_rate_rad_s), thrust_n=f0_n + (f1_n - f0_n) * s)
 
     return source
-
-
-Waiter = Callable[[], Awaitable[Any]]

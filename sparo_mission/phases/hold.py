@@ -100,8 +100,3 @@ async def lost(ctx: PhaseContext) -> PhaseResult:
     back = await wait_for(ctx, lambda s: s.link_ok, LINK_WAIT_S)
     ctx.event("link_back" if back else "link_not_back", mode=ctx.state.mode)
     return PhaseResult("ended")
-
-
-def run_for(state_name: str):
-    return {"abort.disarm": disarm, "abort.land": hold_land, "abort.stay": stay, "stay": stay,
-            "abort.pilot": pilot, "abort.lost": lost}[state_name]

@@ -2,8 +2,7 @@
 and a small self-contained HTML page (the PNG embedded, the phase table, the events, key numbers).
 
     make_report(log_path, out_dir) -> (png_path, html_path)
-    main_report(argv) -> exit code        `sparo-mission report LOG [--out DIR]`
-    report_command(log, out) -> exit code the same, for a CLI that already parsed its arguments
+    report_command(log, out) -> exit code  `sparo-mission report LOG [--out DIR]` (cli.py parses it)
 
 Panels: reference (setpoints, dashed) against measured (telemetry, solid) position x/y/z,
 velocity, body rates and commanded thrust, over coloured phase bands; the x-z path with the
@@ -16,7 +15,6 @@ safe to call from any thread or process, Agg rendering.
 """
 from __future__ import annotations
 
-import argparse
 import base64
 import html
 import math
@@ -617,17 +615,3 @@ def report_command(log: str | Path, out: str | Path | None = None, mission: Any 
     print(page)
     return 0
 
-
-def main_report(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="sparo-mission report", description="plot a flight log (Figs. 11/12 style)")
-    ap.add_argument("log", help="flight.jsonl (or the log directory holding it)")
-    ap.add_argument("--out", metavar="DIR", help="output directory (default: next to the log)")
-    try:
-        args = ap.parse_args(argv)
-    except SystemExit as exc:
-        return 2 if exc.code else 0
-    return report_command(args.log, args.out)
-
-
-if __name__ == "__main__":
-    sys.exit(main_report())

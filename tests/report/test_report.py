@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from synthetic_log import ANCHOR_M, T_OPEN_S, read_raw, write_synthetic_log
-from sparo_mission.report import key_numbers, load_log, main_report, make_report
+from sparo_mission.cli import main as sparo_mission
+from sparo_mission.report import key_numbers, load_log, make_report
 from sparo_mission.report.report import release_windows
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -94,7 +95,7 @@ def test_key_numbers_from_events(synthetic_log):
 def test_truncated_last_line_is_skipped_and_cli_writes_next_to_the_log(truncated_log, capsys):
     data = load_log(truncated_log)
     assert data.stats.skipped == 1 and data.result["outcome"] == "completed"
-    assert main_report([str(truncated_log.parent)]) == 0          # a log directory works too
+    assert sparo_mission(["report", str(truncated_log.parent)]) == 0          # a log directory works too
     out = capsys.readouterr().out.split()
     assert out == [str(truncated_log.parent / "report.png"), str(truncated_log.parent / "report.html")]
     assert (truncated_log.parent / "report.png").read_bytes().startswith(PNG_MAGIC)
@@ -120,15 +121,15 @@ def test_minimal_and_odd_logs_still_render(tmp_path):
     assert "aborted" in page.read_text()
 
 
-def test_main_report_exit_codes(tmp_path, synthetic_log, capsys):
-    assert main_report([str(tmp_path / "missing.jsonl")]) == 2
+def test_report_command_exit_codes(tmp_path, synthetic_log, capsys):
+    assert sparo_mission(["report", str(tmp_path / "missing.jsonl")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no such file" in err[0]
     junk = tmp_path / "junk.jsonl"
     junk.write_text("garbage\n")
-    assert main_report([str(junk)]) == 2
+    assert sparo_mission(["report", str(junk)]) == 2
     assert "no flight-log lines" in capsys.readouterr().err
-    assert main_report([]) == 2                                    # no LOG argument
+    assert sparo_mission(["report"]) == 2                          # no LOG argument
 
 
 def test_log_with_retry(tmp_path):
