@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from sparo_mission.mission.config import Mission
+from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import ExitCode
 
 Echo = Callable[[str], None]
@@ -145,9 +146,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
         if say:
             say(f"error: {type(exc).__name__}: {exc}")
     finally:
-        if feed_task is not None:
-            feed_task.cancel()
-            await asyncio.gather(feed_task, return_exceptions=True)
+        await cancel_and_wait(feed_task)
         for sig in signals_installed:
             loop.remove_signal_handler(sig)
         if server is not None:

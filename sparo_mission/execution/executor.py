@@ -28,6 +28,7 @@ from sparo_mission.phases import (
     approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
 )
 from sparo_mission.phases.base import MissionData, PhaseResult, Source
+from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import ExitCode, RateThrustTarget, Setpoint, Vec3, VehicleState
 
 _log = logging.getLogger(__name__)
@@ -267,9 +268,7 @@ class Executor:
                     item.ack.set_result(self._ack(before, ok))
         finally:
             await self._cancel_phase()
-            for t in monitors:
-                t.cancel()
-            await asyncio.gather(*monitors, return_exceptions=True)
+            await cancel_and_wait(*monitors)
             await self.watchdog.stop()
             await self.streamer.stop()
         stats = self.streamer.stats()
@@ -390,12 +389,7 @@ class Executor:
         task, self._task = self._task, None
         if self._ctx is not None:
             self._ctx.alive = False
-        if task is not None and not task.done() and task is not asyncio.current_task():
-            task.cancel()
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(task)
 
     async def _run_phase(self, ctx: _Ctx, fn) -> None:
         try:

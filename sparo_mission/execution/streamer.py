@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from sparo_mission.stats import percentile
+from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import Setpoint
 
 _log = logging.getLogger(__name__)
@@ -47,24 +49,6 @@ class StreamStats:
     def summary(self) -> str:
         return (f"{self.sent} sent, {self.skipped_ticks} skipped, period p50 {self.period_p50_s * 1e3:.2f} ms, "
                 f"p99 {self.period_p99_s * 1e3:.2f} ms, max gap {self.max_gap_s * 1e3:.1f} ms")
-
-
-def _percentile(sorted_values: list[float], fraction: float) -> float:
-    if not sorted_values:
-        return math.nan
-    index = min(len(sorted_values) - 1, max(0, math.ceil(fraction * len(sorted_values)) - 1))
-    return sorted_values[index]
-
-
-async def _cancel_and_wait(task: asyncio.Task[None] | None) -> None:
-    """Cancel `task` (if still running) and wait until it has really ended."""
-    if task is None or task.done():
-        return
-    task.cancel()
-    try:
-        await task
-    except asyncio.CancelledError:
-        pass
 
 
 class SetpointStreamer:
@@ -142,7 +126,7 @@ class SetpointStreamer:
 
     async def stop(self) -> None:
         task, self._task = self._task, None
-        await _cancel_and_wait(task)
+        await cancel_and_wait(task)
 
     # asyncio on Linux waits with epoll, whose timeout is whole milliseconds rounded *up*, plus
     # ~0.13 ms of wake-up cost: a wake-up lands up to 1 ms after the requested time and, tick
@@ -209,8 +193,8 @@ class SetpointStreamer:
         return StreamStats(
             sent=self.sent,
             skipped_ticks=self.skipped_ticks,
-            period_p50_s=_percentile(periods, 0.50),
-            period_p99_s=_percentile(periods, 0.99),
+            period_p50_s=percentile(periods, 0.50),
+            period_p99_s=percentile(periods, 0.99),
             max_gap_s=periods[-1] if periods else math.nan,
             last_sent_s=self.last_sent_s,
         )
@@ -281,11 +265,10 @@ class Watchdog:
         """Stop supervising. A hold still in flight is cancelled: whoever stops the watchdog has
         taken over the vehicle (e.g. commanded LAND), and a late BRAKE must not override that."""
         self._thread_stop.set()
-        for hold_task in list(self._hold_tasks):  # _hold_from_loop handles its own errors
-            await _cancel_and_wait(hold_task)
+        await cancel_and_wait(*self._hold_tasks)  # _hold_from_loop handles its own errors
         self._hold_tasks.clear()
         task, self._task = self._task, None
-        await _cancel_and_wait(task)
+        await cancel_and_wait(task)
         if self._thread is not None:
             await asyncio.get_running_loop().run_in_executor(None, self._thread.join, 2.0)
             self._thread = None

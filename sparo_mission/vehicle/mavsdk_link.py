@@ -46,6 +46,8 @@ from mavsdk.plugins.telemetry import LandedState, Telemetry, TelemetryError
 from sparo_mission import frames
 from sparo_mission.log import tlog
 from sparo_mission.mission.config import Mission, SafetySettings, VehicleLimits
+from sparo_mission.stats import percentile
+from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import (
     PositionTarget,
     PreflightCheck,
@@ -124,12 +126,6 @@ def geofence_around(points_m: Iterable[Sequence[float]], margin_m: float = 2.0,
     lo = (min(p[0] for p in pts) - margin_m, min(p[1] for p in pts) - margin_m, floor_m)
     hi = (max(p[0] for p in pts) + margin_m, max(p[1] for p in pts) + margin_m, max(p[2] for p in pts) + up_margin_m)
     return lo, hi
-
-
-def _percentile(sorted_values: Sequence[float], fraction: float) -> float:
-    if not sorted_values:
-        return math.nan
-    return sorted_values[min(len(sorted_values) - 1, max(0, math.ceil(fraction * len(sorted_values)) - 1))]
 
 
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -404,13 +400,7 @@ class MavsdkLink:
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK (its heartbeats stop: a configured GCS failsafe then acts
         if the vehicle is still armed). Idempotent."""
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(*self._tasks)
         self._tasks.clear()
         for unsubscribe, handle in self._subscriptions:
             try:
@@ -1064,14 +1054,14 @@ class MavsdkLink:
         if self._send_in_executor or n < 200 or n % 200:
             return
         recent = sorted(list(self._send_durations_s)[-200:])
-        if _percentile(recent, 0.9) > 1e-3:
+        if percentile(recent, 0.9) > 1e-3:
             self._send_pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="setpoint-send")
             self._send_in_executor = True
-            self._status(f"send() p90 {_percentile(recent, 0.9) * 1e3:.1f} ms: sending from a worker thread now")
+            self._status(f"send() p90 {percentile(recent, 0.9) * 1e3:.1f} ms: sending from a worker thread now")
 
     def send_timing(self) -> SendTiming:
         durations = sorted(self._send_durations_s)
-        return SendTiming(len(durations), _percentile(durations, 0.5), _percentile(durations, 0.99),
+        return SendTiming(len(durations), percentile(durations, 0.5), percentile(durations, 0.99),
                           durations[-1] if durations else math.nan, self._send_in_executor)
 
     # =============================================================================================
