@@ -1,6 +1,6 @@
 """The vehicle port: what the executor needs from a vehicle, in ENU/FLU.
 
-One implementation talks MAVLink through MAVSDK (`mavsdk_link.py`); tests may use others.
+One implementation talks MAVLink through MAVSDK (the `mavsdk_link` package); the unit tests use a fake.
 The port never resends on its own: a setpoint is sent once per `send()`, so a stalled
 executor is visible to the autopilot (and to our watchdog) instead of being masked.
 """

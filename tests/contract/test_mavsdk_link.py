@@ -18,7 +18,8 @@ from sparo_mission import frames
 from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
 from sparo_mission.mission.config import SafetySettings, VehicleLimits
 from sparo_mission.types import PositionTarget, RateThrustTarget
-from sparo_mission.vehicle.mavsdk_link import MavsdkLink, geofence_around
+from sparo_mission.vehicle.mavsdk_link import MavsdkLink
+from sparo_mission.vehicle.setpoint_check import geofence_around
 from sparo_mission.vehicle.port import VehicleError
 
 sparo_sim_truth = pytest.importorskip("sparo_sim.truth")

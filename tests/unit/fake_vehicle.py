@@ -5,6 +5,7 @@ move the vehicle vertically by (thrust - hover) / m. The world has one horizonta
 anchor: a tip pushed up against it stops there and, if the gripper is set to close, closes it.
 Yawing a closed gripper winds the cable; after `open_after_rad` the gripper is open and the yaw
 stalls (the cable is at its end). Faults are plain attributes (see `FakeVehicle.__init__`).
+`send` runs the same SetpointCheck as MavsdkLink (limits, geofence around the mission).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from dataclasses import replace
 from sparo_mission.types import (
     PositionTarget, PreflightCheck, PreflightReport, RateThrustTarget, VehicleState,
 )
+from sparo_mission.vehicle.setpoint_check import SetpointCheck
 
 G = 9.81
 
@@ -30,6 +32,7 @@ class FakeVehicle:
         self.tip_z = mission.gripper.tip_offset_m[2]
         self.hover_n = mission.vehicle.hover_thrust_n
         self.mass = mission.vehicle.mass_kg
+        self.setpoint_check = SetpointCheck.for_mission(mission)
         # -- fault switches
         self.gripper_closes = True         # False: contact happens but the gripper never closes
         self.miss_offset_m = (0.0, 0.0, 0.0)   # the branch is really here relative to the anchor
@@ -96,9 +99,7 @@ class FakeVehicle:
         self.sp = first
 
     def send(self, sp):
-        vals = list(sp.p_m) if isinstance(sp, PositionTarget) else [*sp.w_rad_s, sp.thrust_n]
-        if not all(math.isfinite(x) for x in vals):
-            raise ValueError("non-finite setpoint")
+        self.setpoint_check.check(sp)
         self.sent.append((time.monotonic(), sp))
         if self.mode == "GUIDED":
             self.sp = sp
@@ -284,7 +285,10 @@ def fast_mission(n_targets: int = 1, **safety):
     targets = tuple(cfg.Target(name=f"branch-{i + 1}", anchor_m=(0.6 + 0.8 * i, 0.0, 1.6), diameter_m=0.04,
                                dwell_s=0.3) for i in range(n_targets))
     return cfg.Mission(
-        name="unit", vehicle=cfg.VehicleLimits(), gripper=cfg.GripperGeometry(), planner=cfg.PlannerSettings(),
+        # the fast yaw (3 rad/s) needs a body-rate limit above the default 2.09 rad/s: the fake
+        # vehicle checks every setpoint against the limits, as the link does
+        name="unit", vehicle=cfg.VehicleLimits(max_body_rate_rad_s=3.5), gripper=cfg.GripperGeometry(),
+        planner=cfg.PlannerSettings(),
         perch=cfg.PerchSettings(confirm_duration_s=0.4, contact_timeout_margin_s=1.0, retreat_below_anchor_m=0.5),
         release=cfg.ReleaseSettings(yaw_rate_rad_s=3.0, stall_time_s=0.3, spool_up_s=0.2, max_time_s=4.0,
                                     max_yaw_rad=6.0, detach_descent_m=0.4,

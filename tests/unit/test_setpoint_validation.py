@@ -1,37 +1,36 @@
-"""MavsdkLink.send validates every setpoint before anything goes on the wire."""
+"""Every setpoint is checked (finite, limits, geofence) and encoded in NED/FRD before anything goes
+on the wire: the pure SetpointCheck and mavlink_encoding that MavsdkLink.send (and the fake
+vehicle) run, tested directly."""
 from __future__ import annotations
 
 import json
 import math
+import time
 
 import pytest
 
 from sparo_mission.mission.config import SafetySettings, VehicleLimits
 from sparo_mission.types import PositionTarget, RateThrustTarget
+from sparo_mission.vehicle import mavlink_encoding as wire
 from sparo_mission.vehicle.mavsdk_link import MavsdkLink
+from sparo_mission.vehicle.send_timing import SendTimer
+from sparo_mission.vehicle.setpoint_check import SetpointCheck
 
 LIMITS = VehicleLimits()  # v_max 2 m/s, a_max 4 m/s^2, w_max 120 deg/s, thrust_max 45 N, 2.3 kg
 FENCE = ((-5.0, -5.0, -0.5), (5.0, 5.0, 4.0))
 NAN, INF = float("nan"), float("inf")
-
-
-class RecordingDirect:
-    """Stands in for MAVSDK's MavlinkDirect: records what would go on the wire."""
-
-    def __init__(self):
-        self.messages = []
-
-    def send_message(self, message):
-        self.messages.append(message)
+HOVER_NORM = 0.39     # MOT_THST_HOVER as a vehicle would report it
 
 
 @pytest.fixture
-def link():
-    link = MavsdkLink(LIMITS, SafetySettings(), geofence_m=FENCE, on_status=None)
-    link._direct = RecordingDirect()      # no MAVSDK: unit test of validation and encoding only
-    link.target_sysid = 1
-    link._thrust_hover_norm = 0.39
-    return link
+def check():
+    return SetpointCheck.for_limits(LIMITS, FENCE)
+
+
+def encode(setpoint, home_ned_m=(0.0, 0.0, 0.0), thrust_hover_norm=HOVER_NORM):
+    name, fields = wire.setpoint_message(setpoint, target_sysid=1, time_boot_ms=1234, home_ned_m=home_ned_m,
+                                         hover_thrust_n=LIMITS.hover_thrust_n, thrust_hover_norm=thrust_hover_norm)
+    return name, json.loads(json.dumps(fields))      # what goes on the wire is JSON
 
 
 def good_pva(**kw):
@@ -55,11 +54,10 @@ def good_pva(**kw):
         (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=INF), "thrust_n"),
     ],
 )
-def test_non_finite_rejected_with_field_named(link, setpoint, field):
+def test_non_finite_rejected_with_field_named(check, setpoint, field):
     with pytest.raises(ValueError) as err:
-        link.send(setpoint)
+        check.check(setpoint)
     assert str(err.value).startswith(field)
-    assert link._direct.messages == []
 
 
 @pytest.mark.parametrize(
@@ -74,11 +72,10 @@ def test_non_finite_rejected_with_field_named(link, setpoint, field):
         (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=45.1), "thrust_n"),
     ],
 )
-def test_out_of_limit_rejected_with_field_named(link, setpoint, field):
+def test_out_of_limit_rejected_with_field_named(check, setpoint, field):
     with pytest.raises(ValueError) as err:
-        link.send(setpoint)
+        check.check(setpoint)
     assert str(err.value).startswith(field)
-    assert link._direct.messages == []
 
 
 @pytest.mark.parametrize(
@@ -86,30 +83,29 @@ def test_out_of_limit_rejected_with_field_named(link, setpoint, field):
     [((5.01, 0.0, 1.0), "p_m[0]"), ((0.0, -5.2, 1.0), "p_m[1]"), ((0.0, 0.0, 4.5), "p_m[2]"),
      ((0.0, 0.0, -0.6), "p_m[2]")],
 )
-def test_outside_geofence_rejected(link, p_m, field):
+def test_outside_geofence_rejected(check, p_m, field):
     with pytest.raises(ValueError) as err:
-        link.send(good_pva(p_m=p_m))
+        check.check(good_pva(p_m=p_m))
     assert str(err.value).startswith(field) and "geofence" in str(err.value)
-    assert link._direct.messages == []
 
 
-def test_limits_have_20_percent_margin_for_v_and_a(link):
-    link.send(good_pva(v_m_s=(2.39, 0.0, 0.0), a_m_s2=(0.0, 0.0, 4.79)))
-    assert len(link._direct.messages) == 1
+def test_limits_have_20_percent_margin_for_v_and_a(check):
+    check.check(good_pva(v_m_s=(2.39, 0.0, 0.0), a_m_s2=(0.0, 0.0, 4.79)))
 
 
-def test_rate_thrust_needs_hover_thrust_from_the_vehicle(link):
-    link._thrust_hover_norm = None
+def test_unknown_setpoint_type_rejected(check):
+    with pytest.raises(ValueError, match="^setpoint: unknown type"):
+        check.check((1.0, 2.0, 3.0))
+
+
+def test_rate_thrust_needs_hover_thrust_from_the_vehicle():
     with pytest.raises(ValueError, match="thrust_n: MOT_THST_HOVER"):
-        link.send(RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0))
-    assert link._direct.messages == []
+        encode(RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=20.0), thrust_hover_norm=None)
 
 
-def test_position_target_encoded_once_in_ned(link):
-    link.send(PositionTarget(p_m=(1.0, 2.0, 1.5), v_m_s=(0.1, 0.2, 0.3), a_m_s2=(0.0, 0.0, 0.5), yaw_rad=0.0))
-    (msg,) = link._direct.messages
-    f = json.loads(msg.fields_json)
-    assert msg.message_name == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system_id == 1
+def test_position_target_encoded_in_ned():
+    name, f = encode(PositionTarget(p_m=(1.0, 2.0, 1.5), v_m_s=(0.1, 0.2, 0.3), a_m_s2=(0.0, 0.0, 0.5), yaw_rad=0.0))
+    assert name == "SET_POSITION_TARGET_LOCAL_NED" and f["target_system"] == 1 and f["time_boot_ms"] == 1234
     assert f["coordinate_frame"] == 1 and f["type_mask"] == 2048
     assert (f["x"], f["y"], f["z"]) == pytest.approx((2.0, 1.0, -1.5))   # north = ENU y
     assert (f["vx"], f["vy"], f["vz"]) == pytest.approx((0.2, 0.1, -0.3))
@@ -117,45 +113,63 @@ def test_position_target_encoded_once_in_ned(link):
     assert f["yaw"] == pytest.approx(math.pi / 2)                          # ENU 0 (east) = NED +90 deg
 
 
-def test_position_target_relative_to_home(link):
-    link._home_ned = (10.0, -3.0, -0.2)   # ArduCopter's local frame is the EKF origin, not home
-    link.send(good_pva(p_m=(0.0, 1.0, 2.0)))
-    f = json.loads(link._direct.messages[0].fields_json)
+def test_position_target_relative_to_home():
+    # ArduCopter's local frame is the EKF origin, not home
+    _, f = encode(good_pva(p_m=(0.0, 1.0, 2.0)), home_ned_m=(10.0, -3.0, -0.2))
     assert (f["x"], f["y"], f["z"]) == pytest.approx((11.0, -3.0, -2.2))
 
 
-def test_yaw_rate_position_target_mask_and_sign(link):
-    link.send(good_pva(yaw_rad=None, yaw_rate_rad_s=0.5))
-    f = json.loads(link._direct.messages[0].fields_json)
+def test_yaw_rate_position_target_mask_and_sign():
+    _, f = encode(good_pva(yaw_rad=None, yaw_rate_rad_s=0.5))
     assert f["type_mask"] == 1024 and f["yaw_rate"] == pytest.approx(-0.5)
 
 
-def test_rate_thrust_encoded_frd_and_normalised(link):
+def test_rate_thrust_encoded_frd_and_normalised():
     hover_n = LIMITS.hover_thrust_n
-    link.send(RateThrustTarget(w_rad_s=(0.1, 0.2, 0.5), thrust_n=hover_n))
-    link.send(RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=45.0))
-    first, second = (json.loads(m.fields_json) for m in link._direct.messages)
-    assert first["type_mask"] == 128
+    name, first = encode(RateThrustTarget(w_rad_s=(0.1, 0.2, 0.5), thrust_n=hover_n))
+    _, second = encode(RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=45.0))
+    assert name == "SET_ATTITUDE_TARGET" and first["type_mask"] == 128
     assert (first["body_roll_rate"], first["body_pitch_rate"], first["body_yaw_rate"]) == pytest.approx((0.1, -0.2, -0.5))
-    assert first["thrust"] == pytest.approx(0.39)                  # hover thrust -> MOT_THST_HOVER
-    assert second["thrust"] == pytest.approx(min(1.0, 45.0 / hover_n * 0.39))
+    assert first["thrust"] == pytest.approx(HOVER_NORM)             # hover thrust -> MOT_THST_HOVER
+    assert second["thrust"] == pytest.approx(min(1.0, 45.0 / hover_n * HOVER_NORM))
 
 
-def test_numpy_floats_accepted(link):
+def test_set_mode_is_a_do_set_mode_command_long():
+    f = wire.set_mode_fields(1, "BRAKE")
+    assert f["command"] == 176 and f["param1"] == 1.0 and f["param2"] == 17.0 and f["param7"] == 0.0
+    assert f["target_system"] == 1 and f["target_component"] == 1
+
+
+def test_numpy_floats_accepted(check):
     np = pytest.importorskip("numpy")
-    link.send(PositionTarget(p_m=tuple(np.array([1.0, 2.0, 1.5])), yaw_rad=np.float64(0.1)))
-    assert len(link._direct.messages) == 1
+    sp = PositionTarget(p_m=tuple(np.array([1.0, 2.0, 1.5])), yaw_rad=np.float64(0.1))
+    check.check(sp)
+    encode(sp)
 
 
-def test_send_is_cheap(link):
+def test_check_and_encode_are_cheap(check):
     sp = good_pva()
+    durations = []
     for _ in range(300):
-        link.send(sp)
-    timing = link.send_timing()
-    assert timing.count == 300 and timing.p50_s < 200e-6 and not timing.in_executor
+        t0 = time.perf_counter()
+        check.check(sp)
+        json.dumps(encode(sp)[1])
+        durations.append(time.perf_counter() - t0)
+    assert sorted(durations)[150] < 200e-6
+
+
+def test_send_timer_reports_slow_sends_once():
+    timer = SendTimer(window=200, slow_p90_s=1e-3)
+    assert not any(timer.record(20e-6) for _ in range(400))
+    assert [timer.record(2e-3) for _ in range(200)][-1] is True        # the last 200 are slow
+    assert not any(timer.record(2e-3) for _ in range(400))              # said once
+    timing = timer.timing(in_executor=True)
+    assert timing.count == 1000 and timing.max_s == 2e-3 and timing.in_executor
 
 
 def test_geofence_must_be_a_box():
+    with pytest.raises(ValueError, match="geofence_m"):
+        SetpointCheck.for_limits(LIMITS, ((0.0, 0.0, 0.0), (1.0, -1.0, 1.0)))
     with pytest.raises(ValueError, match="geofence_m"):
         MavsdkLink(LIMITS, SafetySettings(), geofence_m=((0.0, 0.0, 0.0), (1.0, -1.0, 1.0)), on_status=None)
 
@@ -170,3 +184,4 @@ def test_for_mission_fences_start_anchors_and_home():
         assert all(lo[i] <= p[i] <= hi[i] for i in range(3))
     assert hi[2] >= max(t.anchor_m[2] for t in mission.targets) + 1.0
     assert link.sysid == mission.safety.gcs_sysid
+    assert SetpointCheck.for_mission(mission, geofence_margin_m=1.0) == link.setpoint_check
