@@ -214,6 +214,13 @@ def quat_rotate(q: Quat, v: Iterable[float]) -> Vec3:
     )
 
 
+def point_body_to_world(p_m: Iterable[float], q: Quat, r_body_m: Iterable[float]) -> Vec3:
+    """World position of a point fixed in the body, p + R(q) r (e.g. the gripper tip, eq. 10)."""
+    rx, ry, rz = quat_rotate(q, r_body_m)
+    px, py, pz = p_m
+    return (px + rx, py + ry, pz + rz)
+
+
 def quat_from_axis_angle(axis: Iterable[float], angle_rad: float) -> Quat:
     ax, ay, az = axis
     norm = math.sqrt(ax * ax + ay * ay + az * az)

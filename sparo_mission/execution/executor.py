@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 from sparo_mission.execution import machine as table
 from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.frames import point_body_to_world
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.phases import (
     approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
@@ -313,12 +314,9 @@ class Executor:
         }
 
     def tip_at_anchor(self, margin_m: float = 0.1) -> bool:
-        from sparo_mission.phases.base import norm, rotate, sub
-
         st = self.port.state
-        r = rotate(st.q, self.mission.gripper.tip_offset_m)
-        tip = (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
-        return norm(sub(tip, self.target.anchor_m)) < self.target.diameter_m / 2 + margin_m
+        tip = point_body_to_world(st.p_m, st.q, self.mission.gripper.tip_offset_m)
+        return math.dist(tip, self.target.anchor_m) < self.target.diameter_m / 2 + margin_m
 
     # --------------------------------------------------------------------- services for phases
     def stream(self, source: Source) -> None:

@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from sparo_mission.frames import YawUnwrapper, wrap_pi  # noqa: F401  (re-exported for the phases)
+from sparo_mission.frames import YawUnwrapper, point_body_to_world, quat_rotate as rotate, wrap_pi  # noqa: F401  (re-exported for the phases)
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
 
@@ -106,22 +106,10 @@ async def ticks(period_s: float = TELEMETRY_PERIOD_S):
         await asyncio.sleep(max(0.0, t0 + k * period_s - now_s()))
 
 
-def rotate(q: tuple[float, float, float, float], v: Vec3) -> Vec3:
-    """Rotate body vector `v` into the world by unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
-    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
-
-
 def tip_m(ctx: PhaseContext, st: VehicleState | None = None) -> Vec3:
     """Gripper tip position p + R r_tip (eq. 10), ENU, from telemetry."""
     st = st or ctx.state
-    r = rotate(st.q, ctx.mission.gripper.tip_offset_m)
-    return (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
+    return point_body_to_world(st.p_m, st.q, ctx.mission.gripper.tip_offset_m)
 
 
 def norm(v: Vec3) -> float:

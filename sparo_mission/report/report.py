@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from sparo_mission import frames
+from sparo_mission.log.formatting import format_fields
 from sparo_mission.report.logreader import FlightData, LogError, Series, load_log
 
 PNG_NAME = "report.png"
@@ -258,12 +260,10 @@ def _thrust_panel(ax, data: FlightData) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def _rotate(q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Rotate body vector r by unit quaternions q (N, 4: w, x, y, z) -> (N, 3)."""
-    w, x, y, z = q[:, 0:1], q[:, 1:2], q[:, 2:3], q[:, 3:4]
-    u = np.concatenate([x, y, z], axis=1)
-    uv = np.cross(u, np.broadcast_to(r, u.shape))
-    return r + 2.0 * (w * uv + np.cross(u, uv))
+def _tip_path(p: np.ndarray, q: np.ndarray, tip_offset_m) -> np.ndarray:
+    """Gripper tip positions (N, 3) of positions p (N, 3) and attitudes q (N, 4, normalised here)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.array([frames.point_body_to_world(pi, tuple(qi), tip_offset_m) for pi, qi in zip(p, q)]).reshape(-1, 3)
 
 
 def _xz_panel(ax, data: FlightData, anchor_list: list[Anchor], cone_deg: float | None, cone_src: str,
@@ -279,8 +279,7 @@ def _xz_panel(ax, data: FlightData, anchor_list: list[Anchor], cone_deg: float |
         if tip_offset_m is not None and tm.has("q"):
             ok = np.isfinite(tm.q).all(axis=1) & np.isfinite(tm.p).all(axis=1)
             if ok.any():
-                q = tm.q[ok] / np.linalg.norm(tm.q[ok], axis=1, keepdims=True)
-                tip = tm.p[ok] + _rotate(q, np.asarray(tip_offset_m, dtype=float))
+                tip = _tip_path(tm.p[ok], tm.q[ok], tip_offset_m)
                 ax.plot(tip[:, 0], tip[:, 2], ":", color="tab:orange", lw=1.0, label="gripper tip",
                         gid="meas_tip_xz")
     for k, c in enumerate(data.events_named("contact")):
@@ -319,7 +318,7 @@ def _sample_at(series: Series, t: float, tip_offset_m=None) -> np.ndarray | None
     j = idx[np.argmin(np.abs(series.t[idx] - t))]
     q = series.q[j]
     if tip_offset_m is not None and np.isfinite(q).all() and np.linalg.norm(q) > 0:
-        return series.p[j] + _rotate((q / np.linalg.norm(q))[None, :], np.asarray(tip_offset_m, float))[0]
+        return _tip_path(series.p[j][None, :], q[None, :], tip_offset_m)[0]
     return series.p[j]
 
 
@@ -539,10 +538,11 @@ def _html_page(data: FlightData, k: dict[str, Any], png_bytes: bytes) -> str:
     rows_k = "".join(f"<tr><th>{esc(str(n))}</th><td>{esc(str(v))}</td></tr>" for n, v in k.items() if v is not None)
     rows_p = "".join(
         f"<tr><td>{esc(s.phase)}</td><td>{esc(s.target or '')}</td><td>{s.t_start:.2f}</td>"
-        f"<td>{s.duration_s:.2f}</td><td>{esc(_brief(s.fields))}</td></tr>" for s in data.phases)
+        f"<td>{s.duration_s:.2f}</td><td>{esc(format_fields(s.fields, digits=4, nested=True))}</td></tr>"
+        for s in data.phases)
     rows_e = "".join(
         f"<tr><td>{e['t']:.2f}</td><td>{esc(str(e.get('event')))}</td>"
-        f"<td>{esc(_brief({x: y for x, y in e.items() if x not in ('t', 'kind', 'event')}))}</td></tr>"
+        f"<td>{esc(format_fields(e, digits=4, nested=True))}</td></tr>"
         for e in data.events if e.get("event") != "preflight_check" or not e.get("ok", True))
     result = ""
     if data.result:
@@ -566,17 +566,6 @@ th{{background:#f4f4f4}} img{{max-width:100%;border:1px solid #ddd}}
 <h2>Events</h2><table><tr><th>t [s]</th><th>event</th><th>fields</th></tr>{rows_e}</table>
 </body></html>
 """
-
-
-def _brief(fields: dict[str, Any]) -> str:
-    out = []
-    for k, v in fields.items():
-        if isinstance(v, float):
-            v = f"{v:.4g}"
-        elif isinstance(v, list):
-            v = "[" + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in v) + "]"
-        out.append(f"{k}={v}")
-    return " ".join(out)
 
 
 # ------------------------------------------------------------------------------------ entry points

@@ -45,6 +45,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
+from sparo_mission.log.formatting import format_fields
+
 SNAPSHOT_KEYS = (
     "mission", "state", "phase", "target", "t_s", "time_in_phase_s", "progress", "setpoint_rate_hz",
     "setpoints_sent", "link_age_s", "battery_pct", "mode", "armed", "in_air", "p_m", "outcome",
@@ -70,29 +72,11 @@ def _num(value: Any, fmt: str, unit: str = "") -> str:
     return f"{x:{fmt}}{unit}"
 
 
-def _fields(fields: Mapping[str, Any], skip: tuple[str, ...] = ("t", "event", "kind")) -> str:
-    parts = []
-    for k, v in fields.items():
-        if k in skip:
-            continue
-        if isinstance(v, float):
-            v = f"{v:.3g}"
-        elif isinstance(v, (list, tuple)):
-            v = "[" + ",".join(f"{x:.3g}" if isinstance(x, float) else str(x) for x in v) + "]"
-        elif isinstance(v, dict):
-            continue          # nested detail (e.g. contact's touch/surface): in the log, not the line
-        parts.append(f"{k}={v}")
-    return " ".join(parts)
-
-
-def format_event(ev: Mapping[str, Any]) -> str:
-    rest = _fields(ev)
-    return f"{_num(ev.get('t'), '8.2f')}  {ev.get('event', '?')}" + (f"  {rest}" if rest else "")
-
-
-def _event_line(ev: Mapping[str, Any]) -> str:
-    rest = _fields(ev)
-    return f"{_num(ev.get('t'), '8.2f')}  event  {ev.get('event', '?')}" + (f"  {rest}" if rest else "")
+def format_event(ev: Mapping[str, Any], *, label: str = "") -> str:
+    """`    t  name  fields` of an event record; `label="event"` gives the live view's line."""
+    rest = format_fields(ev)
+    head = f"{_num(ev.get('t'), '8.2f')}  " + (f"{label}  " if label else "") + str(ev.get("event", "?"))
+    return head + (f"  {rest}" if rest else "")
 
 
 def format_status(snapshot: Mapping[str, Any]) -> str:
@@ -204,7 +188,7 @@ class StatusView:
             self._phase_start_s = self._clock()
             self._phases.append(name)
         if not self.tty:
-            extra = _fields({k: v for k, v in fields.items() if k not in ("t", "t_s")})
+            extra = format_fields(fields, skip=("t", "t_s", "event", "kind"))
             self._line(f"{t:8.2f}  phase  {name}" + (f"  target={target}" if target else "")
                        + (f"  {extra}" if extra else ""))
         elif self._live is not None:
@@ -218,9 +202,9 @@ class StatusView:
         with self._lock:
             self._events.append(ev)
         if not self.tty:
-            self._line(_event_line(ev))
+            self._line(format_event(ev, label="event"))
         elif self._live is not None:
-            self._live.console.print(_event_line(ev), markup=False, highlight=False)
+            self._live.console.print(format_event(ev, label="event"), markup=False, highlight=False)
 
     def echo(self, text: str) -> None:
         """A free-form line (what the executor's `echo` callback prints): above the live panel

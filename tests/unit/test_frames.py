@@ -169,6 +169,14 @@ def test_level_nose_north_ned_is_enu_yaw_90():
     assert F.quat_rotate(q_enu_flu, (0.0, 0.0, 1.0)) == pytest.approx((0.0, 0.0, 1.0), abs=1e-12)
 
 
+def test_gripper_tip_of_a_tilted_vehicle():
+    # tip 0.18 m above the body (FLU), vehicle pitched nose-down by 90 deg about body y: the tip
+    # points forward (east for a vehicle facing east)
+    q = F.quat_from_axis_angle((0.0, 1.0, 0.0), math.pi / 2)
+    assert F.point_body_to_world((1.0, 2.0, 3.0), q, (0.0, 0.0, 0.18)) == pytest.approx((1.18, 2.0, 3.0), abs=1e-12)
+    assert F.point_body_to_world((1.0, 2.0, 3.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.18)) == (1.0, 2.0, 3.18)
+
+
 def test_quaternion_round_trip():
     rng = random.Random(7)
     for _ in range(200):

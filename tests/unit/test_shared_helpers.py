@@ -48,3 +48,12 @@ async def test_cancel_and_wait_never_waits_for_the_calling_task():
         return "still running"
 
     assert await asyncio.create_task(cancel_myself()) == "still running"
+
+
+def test_format_fields_one_line_for_status_and_report():
+    from sparo_mission.log.formatting import format_fields
+
+    rec = {"t": 16.88, "kind": "event", "event": "contact", "target": "branch-1", "tip_error_norm_m": 0.018293,
+           "tip_error_m": [-0.0039, -0.0018, -0.0178], "touch": {"speed_m_s": 0.58251, "t_traj_s": 3.5277}}
+    assert format_fields(rec) == "target=branch-1 tip_error_norm_m=0.0183 tip_error_m=[-0.0039,-0.0018,-0.0178]"
+    assert format_fields(rec, digits=4, nested=True).endswith("touch={speed_m_s=0.5825 t_traj_s=3.528}")
