@@ -11,9 +11,9 @@ import asyncio
 import json
 import os
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
+from sparo_mission.flight import default_log_dir
 from sparo_mission.mission import Mission, MissionError, load
 from sparo_mission.types import ExitCode
 
@@ -25,10 +25,6 @@ def _error(message: str) -> None:
 
 def _load_mission(path: str | None) -> Mission:
     return load(path)  # None -> packaged default
-
-
-def default_log_dir() -> Path:
-    return Path("logs") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -78,23 +74,23 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
-    from sparo_mission import app
+    from sparo_mission import flight
 
-    return asyncio.run(app.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
-                                       configure_parameters=args.configure_params))
+    return asyncio.run(flight.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
+                                          configure_parameters=args.configure_params))
 
 
 def dry_run_options(args: argparse.Namespace) -> dict:
-    """The vehicle keywords of `app.dry_run` from the arguments; `--arducopter` defaults to
-    $ARDUCOPTER with `--vehicle arducopter`. Raises MissionError (exit 2) naming the problem."""
-    from sparo_mission import app
+    """The vehicle keywords of `simulated_vehicle.dry_run` from the arguments; `--arducopter`
+    defaults to $ARDUCOPTER with `--vehicle arducopter`. Raises MissionError (exit 2) naming the problem."""
+    from sparo_mission import simulated_vehicle
 
     arducopter = args.arducopter
     if arducopter is None and args.vehicle == "arducopter":
         arducopter = os.environ.get("ARDUCOPTER") or None
     opts = {"vehicle": args.vehicle, "arducopter": arducopter, "sitl_script": args.sitl_script,
             "speedup": args.speedup}
-    problem = app.dry_run_arguments_problem(**opts)
+    problem = simulated_vehicle.dry_run_arguments_problem(**opts)
     if problem:
         raise MissionError([problem])
     return opts
@@ -103,21 +99,21 @@ def dry_run_options(args: argparse.Namespace) -> dict:
 def cmd_dry_run(args: argparse.Namespace) -> int:
     opts = dry_run_options(args)        # argument errors first: nothing is started
     mission = _load_mission(args.mission)
-    from sparo_mission import app
+    from sparo_mission import simulated_vehicle
 
-    return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
+    return asyncio.run(simulated_vehicle.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
 
 
 def cmd_abort(args: argparse.Namespace) -> int:
-    from sparo_mission import app
+    from sparo_mission.control import client
 
-    return asyncio.run(app.send_abort())
+    return asyncio.run(client.send_abort())
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from sparo_mission import app
+    from sparo_mission.control import client
 
-    return asyncio.run(app.print_status(as_json=args.json))
+    return asyncio.run(client.print_status(as_json=args.json))
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -1,4 +1,5 @@
-"""The control socket: one JSON request per connection, one JSON reply.
+"""The server side of the control socket: one JSON request per connection, one JSON reply
+(client.py is the other side).
 
 Where: `$XDG_RUNTIME_DIR/sparo-mission/` (or `/tmp/sparo-mission-$UID/`), a directory of mode
 0700 owned by us, holding `<pid>.sock` (mode 0600) for each running mission and `current`, a
@@ -141,25 +142,3 @@ def _peer_is_us(writer: asyncio.StreamWriter) -> bool:
         return True
     _pid, uid, _gid = struct.unpack("3i", creds)
     return uid == os.getuid()
-
-
-async def request(cmd: str, path: Path | None = None, timeout_s: float = 30.0) -> dict[str, Any]:
-    """Send one request to the running mission and return its reply."""
-    path = path or socket_path()
-    if not (path.exists()):
-        raise ControlError("no running mission (no control socket at " + str(path) + ")")
-    try:
-        reader, writer = await asyncio.wait_for(asyncio.open_unix_connection(str(path)), timeout_s)
-    except (OSError, asyncio.TimeoutError) as exc:
-        raise ControlError(f"no running mission answers at {path}: {exc}") from None
-    try:
-        writer.write((json.dumps({"cmd": cmd}) + "\n").encode())
-        await writer.drain()
-        line = await asyncio.wait_for(reader.readline(), timeout_s)
-    except (OSError, asyncio.TimeoutError) as exc:
-        raise ControlError(f"the mission did not answer: {exc}") from None
-    finally:
-        writer.close()
-    if not line:
-        raise ControlError("the mission closed the connection without an answer")
-    return json.loads(line.decode())

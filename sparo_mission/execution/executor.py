@@ -219,7 +219,7 @@ class Executor:
         # e.g. sparo_mission.status.StatusView); told every phase line and every shown event
         self.observer = observer
         # called once after the stream has stopped, before the result line (the last line of the
-        # log): the app logs the link capture there
+        # log): run_mission logs the link capture there
         self.on_end = on_end
         self.data = MissionData()
         self.last_abort: dict[str, Any] | None = None

@@ -1,7 +1,7 @@
 """Helpers for the system tests: the real application path (planner process, MAVSDK link, executor) against the
 simulated ArduCopter started as a subprocess (`sparo_sim.truth.SimProcess`), over real MAVLink.
 
-`flight` runs `sparo_mission.app.run_mission` against a fresh simulator and records the
+`flight` runs `sparo_mission.flight.run_mission` against a fresh simulator and records the
 simulator's true state (gripper, position, armed) at ~20 Hz in a thread while it flies.
 """
 from __future__ import annotations
@@ -66,7 +66,7 @@ async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), si
               ekf_ready_s: float = 1.0, timeout_s: float = 300.0, mission=None, handle_signals: bool = False,
               control: bool = True) -> Flight:
     """One flight of `mission_path` (default: the packaged mission) against a fresh simulator."""
-    from sparo_mission import app
+    from sparo_mission import flight as flight_mod
 
     mission_path = mission_path or default_mission_path()
     mission = mission or load(mission_path)
@@ -82,7 +82,7 @@ async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), si
         if during is not None:
             side = asyncio.create_task(during(sim, log_dir))
         code = await asyncio.wait_for(
-            app.run_mission(mission, sim.mavsdk_url, log_dir, echo=lines.append, configure_parameters=True,
+            flight_mod.run_mission(mission, sim.mavsdk_url, log_dir, echo=lines.append, configure_parameters=True,
                             handle_signals=handle_signals, control=control), timeout_s)
         await asyncio.sleep(0.3)   # a last truth sample after the end
     finally:

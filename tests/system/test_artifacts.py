@@ -1,6 +1,6 @@
 """What one real dry run leaves behind (issue 5): flight.jsonl, the automatic report (whose plotted
 series are the log's), the MAVLink capture (readable with pymavlink), and the non-terminal status
-output on stdout (each phase once, in order). One `app.dry_run` exactly as the CLI calls it
+output on stdout (each phase once, in order). One `simulated_vehicle.dry_run` exactly as the CLI calls it
 (~50 s: simulator subprocess, planner process, MAVSDK)."""
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sparo_mission import app
-from sparo_mission.control.server import request
+from sparo_mission import simulated_vehicle
+from sparo_mission.control.client import request
 from sparo_mission.mission import default_mission_path, load
 
 NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
@@ -48,7 +48,7 @@ def flown(tmp_path_factory):
     async def main():
         poller = asyncio.create_task(poll_status())
         try:
-            return await asyncio.wait_for(app.dry_run(load(default_mission_path()), tmp / "log",
+            return await asyncio.wait_for(simulated_vehicle.dry_run(load(default_mission_path()), tmp / "log",
                                                       handle_signals=False), 240)
         finally:
             poller.cancel()

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from sparo_mission import app
-from sparo_mission.control.server import request
+from sparo_mission import simulated_vehicle
+from sparo_mission.control.client import request
 from sparo_mission.mission import default_mission_path, load
 from sparo_sim.truth import TruthClient, TruthError, free_udp_port
 
@@ -68,7 +68,7 @@ async def test_dry_run_of_the_default_mission(tmp_path):
     lines: list[str] = []
     try:
         code = await asyncio.wait_for(
-            app.dry_run(load(default_mission_path()), tmp_path / "log", echo=lines.append,
+            simulated_vehicle.dry_run(load(default_mission_path()), tmp_path / "log", echo=lines.append,
                         sim_args=["--truth-port", str(truth_port)], handle_signals=False), 240)
     finally:
         rec.stop.set()
@@ -278,17 +278,17 @@ async def test_killed_streaming_task_is_caught_by_the_watchdog(tmp_path):
         await asyncio.sleep(1.5)
         holder["ex"].streamer.task.cancel()
 
-    from sparo_mission import app as app_mod
-    orig = app_mod.run_mission
+    from sparo_mission import flight as flight_mod
+    orig = flight_mod.run_mission
 
     async def run_with_hook(*a, **kw):
         return await orig(*a, on_executor=lambda ex: holder.setdefault("ex", ex), **kw)
 
-    app_mod.run_mission = run_with_hook
+    flight_mod.run_mission = run_with_hook
     try:
         f = await fly(tmp_path, during=during)
     finally:
-        app_mod.run_mission = orig
+        flight_mod.run_mission = orig
     assert f.code == 5 and "watchdog" in f.result["reason"]
     assert f.events("watchdog")
     modes = [s["mode"] for s in f.truth]

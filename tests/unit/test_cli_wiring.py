@@ -18,8 +18,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 from fake_vehicle import FakePlanner, FakeVehicle, fast_mission  # noqa: E402
 
-from sparo_mission import app, cli  # noqa: E402
-from sparo_mission.control.server import request  # noqa: E402
+from sparo_mission import cli, flight, simulated_vehicle  # noqa: E402
+from sparo_mission.control import client  # noqa: E402
+from sparo_mission.control.client import request  # noqa: E402
 from sparo_mission.mission import default_mission_path  # noqa: E402
 from sparo_mission.types import ExitCode  # noqa: E402
 
@@ -41,7 +42,7 @@ def _executable(path: Path, text: str = "#!/bin/sh\nexit 0\n") -> Path:
 
 
 class _Recorder:
-    """Stands in for an app coroutine: records its arguments, returns `code`."""
+    """Stands in for a flight / dry-run / client coroutine: records its arguments, returns `code`."""
 
     def __init__(self, code: int = 0):
         self.code, self.calls = code, []
@@ -55,7 +56,7 @@ class _Recorder:
 @pytest.mark.parametrize("flag, expected", [([], False), (["--configure-params"], True)])
 def test_run_configure_params_flag_reaches_run_mission(monkeypatch, tmp_path, flag, expected):
     fake = _Recorder()
-    monkeypatch.setattr(app, "run_mission", fake)
+    monkeypatch.setattr(flight, "run_mission", fake)
     code = cli.main(["run", str(default_mission_path()), "--connect", "udpin://127.0.0.1:1",
                      "--log-dir", str(tmp_path / "log"), *flag])
     assert code == 0
@@ -72,7 +73,7 @@ def test_status_prints_format_status_text_or_raw_json(monkeypatch, capsys):
     async def get_status():
         return dict(snapshot)
 
-    monkeypatch.setattr(app, "get_status", get_status)
+    monkeypatch.setattr(client, "get_status", get_status)
     assert cli.main(["status"]) == 0
     text = capsys.readouterr().out
     assert text.startswith("mission branch-perch  phase dwell") and "99.7 Hz" in text
@@ -91,7 +92,7 @@ def test_status_without_a_mission_is_exit_3_one_line(capsys):
 # ==================================================================================== dry-run
 def test_dry_run_defaults_to_the_simulated_autopilot(monkeypatch, tmp_path):
     fake = _Recorder()
-    monkeypatch.setattr(app, "dry_run", fake)
+    monkeypatch.setattr(simulated_vehicle, "dry_run", fake)
     assert cli.main(["dry-run", "--log-dir", str(tmp_path / "log")]) == 0
     (args, kwargs), = fake.calls
     assert kwargs == {"vehicle": "sim", "arducopter": None, "sitl_script": None, "speedup": None}
@@ -113,7 +114,7 @@ def test_dry_run_bad_vehicle_arguments_are_exit_2_one_line_nothing_started(monke
     plain.chmod(0o644)
     exe = _executable(tmp_path / "arducopter")
     fake = _Recorder()
-    monkeypatch.setattr(app, "dry_run", fake)
+    monkeypatch.setattr(simulated_vehicle, "dry_run", fake)
     argv = [a.format(plain=plain, exe=exe) for a in argv]
     assert cli.main(["dry-run", *argv]) == ExitCode.INVALID_INPUT
     err = capsys.readouterr().err.strip().splitlines()
@@ -123,7 +124,7 @@ def test_dry_run_bad_vehicle_arguments_are_exit_2_one_line_nothing_started(monke
 
 def test_dry_run_unknown_vehicle_is_an_argparse_error_exit_2(monkeypatch, capsys):
     fake = _Recorder()
-    monkeypatch.setattr(app, "dry_run", fake)
+    monkeypatch.setattr(simulated_vehicle, "dry_run", fake)
     assert cli.main(["dry-run", "--vehicle", "px4"]) == ExitCode.INVALID_INPUT
     assert "invalid choice: 'px4'" in capsys.readouterr().err.strip().splitlines()[-1]
     assert fake.calls == []
@@ -132,7 +133,7 @@ def test_dry_run_unknown_vehicle_is_an_argparse_error_exit_2(monkeypatch, capsys
 def test_dry_run_arducopter_flags_and_the_environment_default(monkeypatch, tmp_path):
     exe = _executable(tmp_path / "arducopter")
     fake = _Recorder()
-    monkeypatch.setattr(app, "dry_run", fake)
+    monkeypatch.setattr(simulated_vehicle, "dry_run", fake)
     assert cli.main(["dry-run", "--vehicle", "arducopter", "--arducopter", str(exe), "--speedup", "4",
                      "--log-dir", str(tmp_path / "log")]) == 0
     monkeypatch.setenv("ARDUCOPTER", str(exe))
@@ -143,13 +144,13 @@ def test_dry_run_arducopter_flags_and_the_environment_default(monkeypatch, tmp_p
 
 
 def test_arducopter_command_uses_the_repo_script_and_its_mavlink_port(tmp_path):
-    script = app.find_sitl_script()
+    script = simulated_vehicle.find_sitl_script()
     assert script is not None and script.name == "run_arducopter_json.sh" and script.parent.name == "sitl"
-    cmd, url = app.arducopter_command("/opt/ap/arducopter", "/m/branch.yaml", speedup=4.0)
+    cmd, url = simulated_vehicle.arducopter_command("/opt/ap/arducopter", "/m/branch.yaml", speedup=4.0)
     assert cmd == ["bash", str(script), "/opt/ap/arducopter", "/m/branch.yaml", "--instance", "0", "--udp",
                    "--speedup", "4"]
     assert url == "udpin://127.0.0.1:14540"
-    cmd, url = app.arducopter_command("a", "m.yaml", sitl_script=tmp_path / "s.sh", instance=2, extra=["--wipe"])
+    cmd, url = simulated_vehicle.arducopter_command("a", "m.yaml", sitl_script=tmp_path / "s.sh", instance=2, extra=["--wipe"])
     assert cmd == ["bash", str(tmp_path / "s.sh"), "a", "m.yaml", "--instance", "2", "--udp", "--wipe"]
     assert url == "udpin://127.0.0.1:14560"
 
@@ -163,7 +164,7 @@ def test_the_script_starts_arducopter_model_json_on_the_port_we_connect_to(tmp_p
     (tree / "copter.parm").write_text("FRAME_CLASS 1\n")
     (tree / "copter-X.parm").write_text("FRAME_TYPE 1\n")
     mission = default_mission_path()
-    cmd, url = app.arducopter_command(exe, mission, speedup=3.0)
+    cmd, url = simulated_vehicle.arducopter_command(exe, mission, speedup=3.0)
     env = {**os.environ, "ARDUPILOT_DIR": str(tmp_path / "ardupilot"), "PYTHON": sys.executable}
     proc = subprocess.run([*cmd, "--dry"], capture_output=True, text=True, env=env, timeout=30)
     assert proc.returncode == 0, proc.stderr
@@ -182,10 +183,10 @@ async def test_dry_run_arducopter_starts_the_script_and_flies_with_generous_time
     script = tmp_path / "fake_sitl.sh"
     script.write_text(f'printf "%s\\n" "$@" > {record}\necho "PYTHON=$PYTHON" >> {record}\nexec sleep 30\n')
     fake = _Recorder(code=0)
-    monkeypatch.setattr(app, "run_mission", fake)
+    monkeypatch.setattr(flight, "run_mission", fake)
     lines: list[str] = []
     monkeypatch.delenv("PYTHON", raising=False)
-    code = await app.dry_run(cli._load_mission(None), tmp_path / "log", echo=lines.append,
+    code = await simulated_vehicle.dry_run(cli._load_mission(None), tmp_path / "log", echo=lines.append,
                              vehicle="arducopter", arducopter=exe, sitl_script=script, speedup=2.5,
                              handle_signals=False)
     assert code == 0
@@ -206,7 +207,7 @@ async def test_dry_run_arducopter_script_failing_at_once_is_exit_3_with_its_reas
     script = tmp_path / "failing.sh"
     script.write_text('echo "run_arducopter_json.sh: set ARDUPILOT_DIR" >&2\nexit 2\n')
     lines: list[str] = []
-    code = await app.dry_run(cli._load_mission(None), tmp_path / "log", echo=lines.append, vehicle="arducopter",
+    code = await simulated_vehicle.dry_run(cli._load_mission(None), tmp_path / "log", echo=lines.append, vehicle="arducopter",
                              arducopter=exe, sitl_script=script, handle_signals=False)
     assert code == ExitCode.VEHICLE_UNUSABLE
     assert any(x.startswith("error:") and "set ARDUPILOT_DIR" in x for x in lines), lines
@@ -228,7 +229,7 @@ async def test_run_mission_shows_each_phase_once_serves_the_snapshot_and_writes_
             await asyncio.sleep(0.05)
 
     tasks = []
-    code = await asyncio.wait_for(app.run_mission(
+    code = await asyncio.wait_for(flight.run_mission(
         mission, "fake://", tmp_path / "log", port=vehicle, planner=FakePlanner(mission), echo=lines.append,
         handle_signals=False, on_executor=lambda ex: tasks.append(asyncio.create_task(poll_status(ex)))), 60)
     for t in tasks:
@@ -260,11 +261,11 @@ async def test_a_report_failure_is_one_warning_and_never_the_exit_code(monkeypat
     def broken(log_dir, mission):
         raise RuntimeError("matplotlib exploded")
 
-    monkeypatch.setattr(app, "_make_report", broken)
+    monkeypatch.setattr(flight, "_make_report", broken)
     mission = fast_mission()
     vehicle = FakeVehicle(mission)
     lines: list[str] = []
-    code = await asyncio.wait_for(app.run_mission(
+    code = await asyncio.wait_for(flight.run_mission(
         mission, "fake://", tmp_path / "log", port=vehicle, planner=FakePlanner(mission), echo=lines.append,
         handle_signals=False, control=False), 60)
     await vehicle.close()

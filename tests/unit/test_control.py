@@ -6,8 +6,9 @@ import stat
 
 import pytest
 
-from sparo_mission import app
-from sparo_mission.control.server import ControlError, ControlServer, request, runtime_dir
+from sparo_mission.control import client
+from sparo_mission.control.client import request
+from sparo_mission.control.server import ControlError, ControlServer, runtime_dir
 
 
 @pytest.fixture(autouse=True)
@@ -31,10 +32,10 @@ async def test_status_and_abort_round_trip_and_permissions():
         assert stat.S_IMODE(os.stat(runtime_dir()).st_mode) == 0o700
         assert (runtime_dir() / "current").resolve() == path.resolve()
         assert (await request("status"))["status"]["state"] == "dwell"
-        assert await app.get_status() == {"state": "dwell", "target": "branch-1"}
+        assert await client.get_status() == {"state": "dwell", "target": "branch-1"}
         ack = await request("abort")
         assert ack["interrupted"] == "dwell" and ack["reaction"].startswith("perched")
-        assert await app.send_abort() == 0
+        assert await client.send_abort() == 0
         assert calls == ["abort", "abort"]
         assert (await request("nonsense"))["ok"] is False
     finally:
@@ -45,5 +46,5 @@ async def test_status_and_abort_round_trip_and_permissions():
 async def test_no_running_mission_is_a_clear_error():
     with pytest.raises(ControlError, match="no running mission"):
         await request("status")
-    assert await app.send_abort() == 3
-    assert await app.print_status() == 3
+    assert await client.send_abort() == 3
+    assert await client.print_status() == 3

@@ -1,0 +1,213 @@
+"""Fly one mission: the path `run` and `dry-run` share (planner process -> MAVSDK link -> executor
+with machine, phases, 100 Hz streamer, watchdog and flight log -> control socket), and what a
+flight leaves in its log directory (flight.jsonl, summary.json, flight.tlog, report.png/.html).
+
+`simulated_vehicle.dry_run` adds only the simulated vehicle in front of `run_mission`.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import os
+import signal
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+from sparo_mission.mission.config import Mission
+from sparo_mission.tasks import cancel_and_wait
+from sparo_mission.types import ExitCode
+
+Echo = Callable[[str], None]
+
+
+def print_line(line: str) -> None:
+    """The default echo: one line on stdout, flushed."""
+    print(line, flush=True)
+
+
+class _EchoStream:
+    """A text stream over an `echo` callable (None: discard): the plain-mode StatusView writes
+    its lines here when the caller gave its own echo (tests collect them)."""
+
+    def __init__(self, echo: Echo | None):
+        self._echo = echo
+
+    def write(self, text: str) -> int:
+        if self._echo is not None:
+            for line in text.splitlines():
+                self._echo(line)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+    def isatty(self) -> bool:
+        return False
+
+
+def _status_view(echo: Echo | None):
+    """The live status of a flight. Default echo (stdout): rich on a terminal, one plain line per
+    phase/event otherwise. A caller's own echo gets the plain lines."""
+    from sparo_mission.status import StatusView
+
+    if echo is print_line:
+        return StatusView()
+    return StatusView(_EchoStream(echo), tty=False)
+
+
+def default_log_dir() -> Path:
+    return Path("logs") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | None = None, *,
+                      port: Any = None, planner: Any = None, echo: Echo | None = print_line,
+                      control: bool = True, handle_signals: bool = True,
+                      connect_timeout_s: float = 30.0, configure_parameters: bool = False,
+                      on_executor: Callable[[Any], None] | None = None) -> ExitCode:
+    """Fly `mission` over the vehicle at `connect_url`; writes flight.jsonl, summary.json,
+    flight.tlog (own link only) and report.png/.html to `log_dir`. Returns the exit code of
+    conventions.md. Phases and events are shown by the live status view (stdout by default, else
+    through `echo`). `configure_parameters`: set the vehicle's required parameters instead of
+    failing preflight on a mismatch (dry runs; `run --configure-params`). `on_executor` (tests)
+    gets the Executor before it runs."""
+    from sparo_mission.control.server import ControlServer
+    from sparo_mission.execution.executor import Executor
+    from sparo_mission.log.flightlog import FlightLog
+    from sparo_mission.status import feed
+
+    log_dir = Path(log_dir) if log_dir is not None else default_log_dir()
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log = FlightLog(log_dir / "flight.jsonl")
+    own_planner = planner is None
+    own_port = port is None
+    server = None
+    loop = asyncio.get_running_loop()
+    signals_installed: list[int] = []
+    ex = None
+    code = ExitCode.FAILED_IN_FLIGHT
+    view = _status_view(echo).start()
+    say = view.echo if echo else None
+    feed_task: asyncio.Task | None = None
+    tlog_path = log_dir / "flight.tlog"
+    tlog_logged: list[bool] = []
+
+    def log_tlog() -> None:      # once, before the result line (conventions: the result is last)
+        if own_port and not tlog_logged:
+            tlog_logged.append(True)
+            _log_tlog(log, port, tlog_path, say)
+    try:
+        log.event("mission", mission=mission.name, source=mission.source, connect=connect_url,
+                  targets=[t.name for t in mission.targets], t0_monotonic_s=log.t0_s, pid=os.getpid())
+        if own_planner:
+            from sparo_mission.execution.planner_process import ProcessPlanner
+
+            planner = ProcessPlanner(mission)   # spawned before MAVSDK starts its threads
+        if own_port:
+            from sparo_mission.vehicle.mavsdk_link import MavsdkLink
+
+            port = MavsdkLink.for_mission(
+                mission, tlog_path=tlog_path,
+                on_status=(lambda text: say(f"{log.now_s():8.2f}  vehicle  {text}")) if say else None)
+        ex = Executor(mission, port, log, planner, connect_url=connect_url,
+                      connect_timeout_s=connect_timeout_s, observer=view, on_end=log_tlog,
+                      configure_parameters=configure_parameters)
+        feed_task = asyncio.create_task(feed(view, ex), name="status-feed")
+        if control:
+            server = ControlServer(on_abort=lambda: ex.request_abort("operator (control socket)"),
+                                   on_status=view.snapshot)
+            try:
+                path = await server.start()
+                log.event("control_socket", path=str(path))
+            except OSError as exc:
+                server = None
+                log.event("control_socket_failed", error=str(exc))
+                if say:
+                    say(f"warning: no control socket ({exc}); SIGINT/SIGTERM still abort")
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, abort_on_signal(ex, sig))
+                signals_installed.append(sig)
+        if on_executor is not None:
+            on_executor(ex)
+        code = await ex.run()
+    except Exception as exc:  # noqa: BLE001 - the flight must end with a result line, whatever broke
+        log.event("crash", error=f"{type(exc).__name__}: {exc}")
+        flew = ex is not None and ex.state not in ("idle", "preflight")
+        code = ExitCode.FAILED_IN_FLIGHT if flew else ExitCode.VEHICLE_UNUSABLE
+        log_tlog()
+        log.result("failed", f"{type(exc).__name__}: {exc}")
+        if say:
+            say(f"error: {type(exc).__name__}: {exc}")
+    finally:
+        await cancel_and_wait(feed_task)
+        for sig in signals_installed:
+            loop.remove_signal_handler(sig)
+        if server is not None:
+            await server.close()
+        if ex is not None:
+            write_summary(log_dir, ex, code)
+        if own_port and port is not None:
+            try:
+                await port.close()
+            except Exception:  # noqa: BLE001
+                pass
+        if own_planner and planner is not None:
+            await loop.run_in_executor(None, planner.close)
+        log.close()
+        view.stop()
+    # the report: in a thread (matplotlib takes seconds); a failure is a warning, never the exit code
+    try:
+        png, page = await loop.run_in_executor(None, _make_report, log_dir, mission)
+        if echo:
+            echo(f"report: {png}  {page}")
+    except Exception as exc:  # noqa: BLE001
+        if echo:
+            echo(f"warning: no flight report ({type(exc).__name__}: {exc})")
+    return code
+
+
+def _make_report(log_dir: Path, mission: Mission):
+    from sparo_mission.report import make_report
+
+    return make_report(log_dir / "flight.jsonl", log_dir, mission=mission)
+
+
+def _log_tlog(log, port, tlog_path: Path, say: Echo | None) -> None:
+    """The `tlog` event: where the MAVLink capture is and how many packets it holds (the
+    recorder's live counts when the stream has stopped; the link's close adds a few more)."""
+    stats = getattr(port, "tlog_stats", None)
+    if stats is None:
+        log.event("tlog", path=None, recorded=False)
+        return
+    log.event("tlog", path=str(tlog_path), recorded=True, from_vehicle=stats.from_vehicle,
+              to_vehicle=stats.to_vehicle, vehicle_connects=stats.vehicle_connects)
+    if say:
+        say(f"{log.now_s():8.2f}  capture  {tlog_path}: {stats.from_vehicle} packets from the vehicle, "
+            f"{stats.to_vehicle} to it")
+
+
+def abort_on_signal(ex, sig: int):
+    name = signal.Signals(sig).name
+
+    def handler() -> None:
+        ex.event("signal", signal=name)
+        ex.request_abort_nowait(f"operator ({name})")
+    return handler
+
+
+def write_summary(log_dir: Path, ex, code: int) -> None:
+    stats = ex.streamer.stats()
+    summary = {
+        "exit_code": int(code), "outcome": ex.data.outcome, "reason": ex.data.reason,
+        "phases": ex.phases_seen, "t_open_s": ex.data.t_open_s, "contact": ex.data.contact,
+        "setpoints": {"sent": stats.sent, "skipped_ticks": stats.skipped_ticks,
+                      "period_p50_s": _num(stats.period_p50_s), "period_p99_s": _num(stats.period_p99_s),
+                      "max_gap_s": _num(stats.max_gap_s)},
+    }
+    (log_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+
+
+def _num(x: float) -> float | None:
+    return x if isinstance(x, (int, float)) and math.isfinite(x) else None

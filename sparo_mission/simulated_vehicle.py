@@ -1,0 +1,184 @@
+"""The simulated vehicle of a dry run, as a subprocess: our `sparo-sim` on a free loopback port, or
+the user's ArduCopter SITL binary over sparo-sim's physics (sitl/run_arducopter_json.sh). The
+application never imports the simulator: it only starts its command line, flies the mission
+against it with `flight.run_mission` and stops it again.
+"""
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from sparo_mission import flight
+from sparo_mission.flight import Echo, default_log_dir, print_line
+from sparo_mission.mission.config import Mission
+from sparo_mission.types import ExitCode
+
+
+def free_loopback_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A port on 127.0.0.1 that is free right now (UDP by default; socket.SOCK_STREAM for TCP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def sim_command() -> list[str]:
+    """`sparo-sim` next to this interpreter (the venv), else on PATH."""
+    here = Path(sys.executable).parent / "sparo-sim"
+    if here.exists():
+        return [str(here)]
+    return ["sparo-sim"]
+
+
+# --vehicle arducopter: the user's ArduCopter SITL over sparo-sim's physics (ArduPilot's JSON backend),
+# started by sitl/run_arducopter_json.sh (a subprocess: the application never imports sparo_sim)
+SITL_SCRIPT_NAME = "run_arducopter_json.sh"
+ARDUCOPTER_READY_TIMEOUT_S = 180.0   # ArduCopter's EKF needs ~40 s of simulated time (GPS ~41 s) at 1x
+ARDUCOPTER_CONNECT_TIMEOUT_S = 90.0  # the script first waits for the backend (numpy import), up to 30 s
+ARDUCOPTER_STOP_TIMEOUT_S = 20.0     # the script stops ArduPilot, then the backend, 5 s each at most
+VEHICLES = ("sim", "arducopter")
+
+
+def find_sitl_script() -> Path | None:
+    """sitl/run_arducopter_json.sh of the source tree this package runs from (editable install),
+    else under the current directory."""
+    for base in (Path(__file__).resolve().parents[1], Path.cwd()):
+        path = base / "sitl" / SITL_SCRIPT_NAME
+        if path.is_file():
+            return path
+    return None
+
+
+def dry_run_arguments_problem(vehicle: str = "sim", arducopter: str | Path | None = None,
+                              sitl_script: str | Path | None = None, speedup: float | None = None) -> str | None:
+    """One line naming what is wrong with the dry-run vehicle arguments, or None."""
+    if vehicle not in VEHICLES:
+        return f"--vehicle {vehicle}: expected one of {', '.join(VEHICLES)}"
+    if vehicle != "arducopter":
+        if arducopter is not None:
+            return "--arducopter needs --vehicle arducopter"
+        if speedup is not None:
+            return "--speedup needs --vehicle arducopter"
+        if sitl_script is not None:
+            return "--sitl-script needs --vehicle arducopter"
+        return None
+    if arducopter is None or str(arducopter) == "":
+        return "--vehicle arducopter needs --arducopter PATH (the ArduCopter SITL binary) or $ARDUCOPTER"
+    binary = Path(arducopter)
+    if not binary.is_file() or not os.access(binary, os.X_OK):
+        return f"--arducopter {arducopter}: {'not executable' if binary.is_file() else 'no such file'}"
+    if sitl_script is not None and not Path(sitl_script).is_file():
+        return f"--sitl-script {sitl_script}: no such file"
+    if sitl_script is None and find_sitl_script() is None:
+        return f"cannot find sitl/{SITL_SCRIPT_NAME} (run from the source tree or give --sitl-script PATH)"
+    if speedup is not None and not (math.isfinite(speedup) and speedup > 0):
+        return f"--speedup {speedup:g}: must be a number > 0"
+    return None
+
+
+def arducopter_command(binary: str | Path, mission_path: str | Path, *, sitl_script: str | Path | None = None,
+                       speedup: float | None = None, instance: int = 0,
+                       extra: Sequence[str] = ()) -> tuple[list[str], str]:
+    """(command starting ArduCopter SITL + the JSON backend, MAVSDK URL to connect to). The script
+    makes SERIAL0 send MAVLink to udp 127.0.0.1:14540+10N (--udp)."""
+    script = Path(sitl_script) if sitl_script is not None else find_sitl_script()
+    if script is None:
+        raise FileNotFoundError(f"sitl/{SITL_SCRIPT_NAME}")
+    cmd = ["bash", str(script), str(binary), str(mission_path), "--instance", str(int(instance)), "--udp"]
+    if speedup is not None:
+        cmd += ["--speedup", f"{speedup:g}"]
+    cmd += [str(x) for x in extra]
+    return cmd, f"udpin://127.0.0.1:{14540 + 10 * int(instance)}"
+
+
+async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: Echo | None = print_line,
+                  sim_args: Sequence[str] = (), ekf_ready_s: float = 2.0, connect_timeout_s: float = 30.0,
+                  handle_signals: bool = True, control: bool = True, vehicle: str = "sim",
+                  arducopter: str | Path | None = None, sitl_script: str | Path | None = None,
+                  speedup: float | None = None) -> ExitCode:
+    """Start the simulated ArduCopter (`sparo-sim MISSION`) on a free loopback port, fly the
+    mission through MAVSDK with `flight.run_mission`, stop the simulator. Same exit codes as `run`.
+    `vehicle="arducopter"`: instead, the user's ArduCopter SITL binary `arducopter` (real flight
+    code, `--model JSON`) over sparo-sim's physics, through sitl/run_arducopter_json.sh
+    (`sim_args` are extra options of that script, `speedup` its --speedup)."""
+    if not mission.source or not Path(mission.source).exists():
+        if echo:
+            echo("error: dry-run needs the mission as a file (the simulator reads it)")
+        return ExitCode.INVALID_INPUT
+    problem = dry_run_arguments_problem(vehicle, arducopter, sitl_script, speedup)
+    if problem:
+        if echo:
+            echo(f"error: {problem}")
+        return ExitCode.INVALID_INPUT
+    log_dir = Path(log_dir) if log_dir is not None else default_log_dir()
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = None
+    stop_timeout_s = 5.0
+    if vehicle == "arducopter":
+        cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
+                                      extra=sim_args)
+        env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable)}   # the venv has sparo_sim
+        mission = dataclasses.replace(mission, safety=dataclasses.replace(
+            mission.safety, ready_timeout_s=max(mission.safety.ready_timeout_s, ARDUCOPTER_READY_TIMEOUT_S)))
+        connect_timeout_s = max(connect_timeout_s, ARDUCOPTER_CONNECT_TIMEOUT_S)
+        stop_timeout_s = ARDUCOPTER_STOP_TIMEOUT_S
+        sim_log_path, what = log_dir / "sitl.log", f"ArduCopter SITL ({arducopter}, JSON physics)"
+    else:
+        port = free_loopback_port()
+        url = f"udpin://127.0.0.1:{port}"
+        cmd = [*sim_command(), str(mission.source), "--udp-out", f"127.0.0.1:{port}",
+               "--ekf-ready-s", str(ekf_ready_s), *map(str, sim_args)]
+        sim_log_path, what = log_dir / "sim.log", "simulator"
+    sim_log = open(sim_log_path, "wb")
+    try:
+        # own process group: a Ctrl-C in the terminal reaches us (we abort), not the simulator
+        sim = subprocess.Popen(cmd, stdout=sim_log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+    except OSError as exc:
+        sim_log.close()
+        if echo:
+            echo(f"error: cannot start the {what} ({' '.join(cmd)}): {exc}")
+        return ExitCode.VEHICLE_UNUSABLE
+    if echo:
+        echo(f"dry run: {what} pid {sim.pid}, connecting {url}, log in {log_dir}")
+        if vehicle == "arducopter":
+            echo("dry run: ArduCopter's estimator needs ~40 s of simulated time before it can arm"
+                 + (f" (--speedup {speedup:g})" if speedup else " (--speedup K shortens it)"))
+    try:
+        await asyncio.sleep(0.2 if vehicle == "sim" else 1.0)
+        if sim.poll() is not None:
+            if echo:
+                last = _last_line(sim_log_path)
+                echo(f"error: the {what} exited at once ({sim.returncode})"
+                     + (f": {last}" if last else "") + f"; see {sim_log_path}")
+            return ExitCode.VEHICLE_UNUSABLE
+        return await flight.run_mission(mission, url, log_dir, echo=echo,
+                                 connect_timeout_s=connect_timeout_s, handle_signals=handle_signals,
+                                 control=control, configure_parameters=True)
+    finally:
+        await asyncio.get_running_loop().run_in_executor(None, stop_process, sim, stop_timeout_s)
+        sim_log.close()
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return lines[-1].strip() if lines else ""
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
