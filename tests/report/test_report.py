@@ -9,7 +9,7 @@ import pytest
 from synthetic_log import ANCHOR_M, T_OPEN_S, read_raw, write_synthetic_log
 from sparo_mission.cli import main as sparo_mission
 from sparo_mission.report import key_numbers, load_log, make_report
-from sparo_mission.report.report import release_windows
+from sparo_mission.report.analysis import release_windows
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -142,7 +142,7 @@ def test_anchor_and_cone_from_the_mission_file_the_log_names(tmp_path):
     """Real logs name their mission file (`mission` event `source`); the report takes the anchors
     and the cone angle from it when the log itself does not carry them."""
     from sparo_mission.mission import load
-    from sparo_mission.report.report import anchors, cone_angle_deg, mission_from_log
+    from sparo_mission.report.analysis import anchors, cone_angle_deg, mission_from_log
 
     default = load(None)
     log = tmp_path / "flight.jsonl"
