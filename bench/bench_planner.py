@@ -137,7 +137,7 @@ def main(argv=None):
     cold = cold_runs(args.cold_runs, args.solver, settings.nodes, args.compile_dir)
     summary = {
         "solver": args.solver, "nodes": settings.nodes, "compile_dir": args.compile_dir,
-        "compiled": planner.ocp.compiled_library is not None, "seed": args.seed, "scenarios": len(rows),
+        "compiled": planner.compiled_library is not None, "seed": args.seed, "scenarios": len(rows),
         "build_s_in_process": round(build_s, 3),
         "convergence_rate": len(solved) / len(rows),
         "iterations_median": pct([r["iterations"] for r in solved], 50),
@@ -160,7 +160,7 @@ def main(argv=None):
     out.with_suffix(".json").write_text(json.dumps({"summary": summary, "scenarios": scenarios, "rows": rows}, indent=1))
     md = [
         f"# Planner benchmark ({args.solver}"
-        f"{', compiled stage derivatives' if planner.ocp.compiled_library else ', SX virtual machine'}, "
+        f"{', compiled stage derivatives' if planner.compiled_library else ', SX virtual machine'}, "
         f"N = {settings.nodes}, seed {args.seed}, {len(rows)} scenarios)",
         "",
         "| metric | value | target |",

@@ -12,7 +12,9 @@ Pure computation: no asyncio, no MAVSDK.
 
 Files
     model.py   thrust-based model (4) in the state (3), gripper tip (10), the RK4 steps
-    ocp.py     the NLP (5)-(16) in the paper's order, written once per stage; flat and stage-wise assembly
+    ocp.py     the NLP (5)-(16) in the paper's order, written once per stage, and its flat assembly
+    derivatives.py  IPOPT's gradient, Jacobian and block-diagonal Hessian from the stage functions
+    codegen.py the C code of those derivatives, compiled once per configuration and cached
     guess.py   the initial guess (minimum-jerk to under the anchor, then straight up; flat states)
     solver.py  Planner: build once, solve, warm start, 100 Hz sampling, verification, summary
     plot.py    the `plan --plot` figure

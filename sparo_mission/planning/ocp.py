@@ -53,32 +53,6 @@ from .model import NU, NX, A, P, Q, V, W
 OBSTACLE_PARAMS = 4  # cx, cy, cz, r_keepout
 
 
-def compile_stage_functions(functions, cache_dir) -> str:
-    """C-generate `functions` into one library, compile it once, return the cached .so path."""
-    import hashlib
-    import os
-    import subprocess
-    import tempfile
-    from pathlib import Path
-
-    cache = Path(cache_dir).expanduser()
-    cache.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        cg = ca.CodeGenerator("sparo_stage.c", {"with_header": False})
-        for f in functions:
-            cg.add(f)
-        c_path = Path(cg.generate(tmp + os.sep))
-        digest = hashlib.sha256(c_path.read_bytes() + ca.__version__.encode()).hexdigest()[:16]
-        lib = cache / f"sparo_stage_{digest}.so"
-        if not lib.exists():
-            tmp_lib = Path(tmp) / lib.name
-            subprocess.run(["gcc", "-O1", "-fPIC", "-shared", str(c_path), "-o", str(tmp_lib), "-lm"],
-                           check=True, capture_output=True)
-            os.replace(tmp_lib, lib) if tmp_lib.stat().st_dev == cache.stat().st_dev else \
-                lib.write_bytes(tmp_lib.read_bytes())
-    return str(lib)
-
-
 @dataclass(frozen=True)
 class OcpOptions:
     """Numerical choices not in the mission file (engineering defaults, see module doc)."""
@@ -115,9 +89,9 @@ class PerchingOcp:
 
     - `nlp`: the flat SX NLP {x: w, p: par, f, g} (the stage functions inlined), for FATROP/IPOPT's
       own derivative generation;
-    - `stagewise_functions()`: MX functions for IPOPT's grad_f / jac_g / hess_lag built from the stage
-      functions' own derivatives (the Lagrangian Hessian is block diagonal in the stages), which
-      builds in a fraction of the time of the flat symbolic Hessian.
+    - `derivatives.stagewise_functions(ocp)`: MX functions for IPOPT's grad_f / jac_g / hess_lag built
+      from the stage functions' own derivatives (the Lagrangian Hessian is block diagonal in the stages),
+      which builds in a fraction of the time of the flat symbolic Hessian.
     """
 
     def __init__(self, vehicle: VehicleLimits, gripper: GripperGeometry, settings: PlannerSettings,
@@ -282,99 +256,6 @@ class PerchingOcp:
             lbw[i], ubw[i] = -opt.f_dot_max_n_s, opt.f_dot_max_n_s
             lbw[i + 1:i + 4], ubw[i + 1:i + 4] = -opt.w_dot_max_rad_s2, opt.w_dot_max_rad_s2
         self.lbw, self.ubw = lbw, ubw
-
-    # -------------------------------------------------------------------- stage-wise derivatives
-    def stagewise_functions(self, compile_dir: str | None = None) -> dict[str, ca.Function]:
-        """{"nlp": MX NLP dict, "grad_f", "jac_g", "hess_lag"} assembled from per-stage SX derivatives.
-
-        Signatures as CasADi's IPOPT interface expects: grad_f(x, p) -> (f, grad_f),
-        jac_g(x, p) -> (g, jac_g), hess_lag(x, p, lam_f, lam_g) -> triu(Hessian of the Lagrangian).
-        With compile_dir, the stage functions are C-generated, compiled once (gcc -O1) into a shared
-        library cached in compile_dir under the hash of the generated code, and loaded from there
-        (measured: ~5x faster evaluation than CasADi's SX virtual machine).
-        """
-        N, NZ, NY = self.N, self.stage, NX + 1
-        s = self._sym
-        z, y, zN, par, data = s["z"], s["y"], s["zN"], s["par"], s["data"]
-        sig = ca.SX.sym("sigma")
-        lam0, lamk, lamN = ca.SX.sym("l0", self.ng0), ca.SX.sym("lk", self.ngk), ca.SX.sym("lN", self.ngN)
-        C, CN, G0, G, GN = (f(*a) for f, a in ((self.C, (z, par, data)), (self.CN, (zN, par)),
-                                               (self.G0, (z, y, par)), (self.G, (z, y, par)), (self.GN, (zN, par))))
-        dC = ca.Function("dC", [z, par, data], [C, ca.gradient(C, z)])
-        dCN = ca.Function("dCN", [zN, par], [CN, ca.gradient(CN, zN)])
-        jG0 = ca.Function("jG0", [z, y, par], [G0, ca.jacobian(G0, z), ca.jacobian(G0, y)])
-        jG = ca.Function("jG", [z, y, par], [G, ca.jacobian(G, z), ca.jacobian(G, y)])
-        jGN = ca.Function("jGN", [zN, par], [GN, ca.jacobian(GN, zN)])
-        # the gaps are linear in y, so the Lagrangian's Hessian has only z-z blocks
-        hG0 = ca.Function("hG0", [z, y, par, data, sig, lam0],
-                          [ca.triu(ca.hessian(sig * C + ca.dot(lam0, G0), z)[0])])
-        hG = ca.Function("hG", [z, y, par, data, sig, lamk],
-                         [ca.triu(ca.hessian(sig * C + ca.dot(lamk, G), z)[0])])
-        hGN = ca.Function("hGN", [zN, par, sig, lamN], [ca.triu(ca.hessian(sig * CN + ca.dot(lamN, GN), zN)[0])])
-
-        self.compiled_library = None
-        self.step_fast, self.tip_thrust_fast = self.fun["step"], self.tip_thrust
-        if compile_dir is not None:
-            # the derivative functions (where the time goes) are compiled; f and g stay SX so that CasADi
-            # can still differentiate the NLP where it wants to (e.g. for lam_p)
-            funcs = [dC, dCN, jG0, jG, jGN, hG0, hG, hGN]
-            lib = compile_stage_functions(funcs + [self.fun["step"], self.tip_thrust], compile_dir)
-            self.compiled_library = lib
-            dC, dCN, jG0, jG, jGN, hG0, hG, hGN = (ca.external(f.name(), lib) for f in funcs)
-            # the 100 Hz sampler's integrator and outputs, from the same library
-            self.step_fast = ca.external("step", lib)
-            self.tip_thrust_fast = ca.external("tip_thrust", lib)
-        C_f, CN_f, G0_f, G_f, GN_f = self.C, self.CN, self.G0, self.G, self.GN
-
-        x = ca.MX.sym("x", self.n_w)
-        p = ca.MX.sym("p", self.n_par)
-        lam_f = ca.MX.sym("lam_f")
-        lam_g = ca.MX.sym("lam_g", self.n_g)
-        Zm = ca.reshape(x[: N * NZ], NZ, N)
-        ZNm = x[N * NZ:]
-        Ym = ca.horzcat(Zm[0:NY, 1:], ZNm)                       # y_{k+1} for k = 0..N-1
-        D = ca.DM(self.stage_data)
-        M = N - 1
-        Pm = ca.repmat(p, 1, M)
-        # objective and gradient
-        fk, gk = dC.map(N)(Zm, ca.repmat(p, 1, N), D)
-        fN, gN = dCN(ZNm, p)
-        f = ca.sum2(fk) + fN
-        grad = ca.vertcat(ca.vec(gk), gN)
-        # constraints and Jacobian (block rows [.. J_z(k) J_y(k) ..])
-        g0, Jz0, Jy0 = jG0(Zm[:, 0], Ym[:, 0], p)
-        gk_, Jzk, Jyk = jG.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)
-        gN_, JzN = jGN(ZNm, p)
-        g = ca.vertcat(g0, ca.vec(gk_), gN_)
-        Jz = [Jz0] + ca.horzsplit(Jzk, NZ)
-        Jy = [Jy0] + ca.horzsplit(Jyk, NY)
-        rows = []
-        for k in range(N):
-            left, right = k * NZ, self.n_w - (k * NZ + NZ + NY)
-            blocks = ([ca.MX(Jz[k].shape[0], left)] if left else []) + [Jz[k], Jy[k]] + \
-                     ([ca.MX(Jz[k].shape[0], right)] if right else [])
-            rows.append(ca.horzcat(*blocks))
-        rows.append(ca.horzcat(ca.MX(self.ngN, N * NZ), JzN))
-        jac = ca.vertcat(*rows)
-        # Hessian of the Lagrangian: block diagonal
-        l0 = lam_g[: self.ng0]
-        lk = ca.reshape(lam_g[self.ng0: self.ng0 + M * self.ngk], self.ngk, M)
-        lN = lam_g[self.ng0 + M * self.ngk:]
-        H0 = hG0(Zm[:, 0], Ym[:, 0], p, D[:, 0], lam_f, l0)
-        Hk = hG.map(M)(Zm[:, 1:], Ym[:, 1:], Pm, D[:, 1:], ca.repmat(lam_f, 1, M), lk)
-        HN = hGN(ZNm, p, lam_f, lN)
-        hess = ca.diagcat(H0, *ca.horzsplit(Hk, NZ), HN)
-        # f and g for IPOPT's function evaluations, without the derivative outputs
-        f_only = ca.sum2(C_f.map(N)(Zm, ca.repmat(p, 1, N), D)) + CN_f(ZNm, p)
-        g_only = ca.vertcat(G0_f(Zm[:, 0], Ym[:, 0], p), ca.vec(G_f.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)),
-                            GN_f(ZNm, p))
-        return {
-            "nlp": {"x": x, "p": p, "f": f_only, "g": g_only},
-            "grad_f": ca.Function("nlp_grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
-            "jac_g": ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
-            "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
-        }
 
     # -------------------------------------------------------------------- packing helpers
     def pack(self, X: np.ndarray, U: np.ndarray, T_s: float) -> np.ndarray:

@@ -7,11 +7,11 @@
 
 How it is made fast (bench/results/README.md has the measurements):
 - IPOPT gets its gradient, Jacobian and (exact, block-diagonal) Lagrangian Hessian assembled from
-  per-stage SX derivatives (ocp.PerchingOcp.stagewise_functions): the solver builds in ~0.3 s instead of
+  per-stage SX derivatives (derivatives.stagewise_functions): the solver builds in ~0.3 s instead of
   ~1.8 s for CasADi's flat symbolic Hessian, with identical iterates;
 - those stage derivatives (and the 100 Hz sampler's integrator) are C-generated and compiled once per
-  configuration into a cached shared library (compile_dir="auto": ~/.cache/sparo-mission; ~5-8 s the
-  first time, then loaded); without gcc the SX virtual machine gives the same numbers ~2x slower;
+  configuration into a cached shared library (codegen.py; compile_dir="auto": ~/.cache/sparo-mission;
+  ~5-8 s the first time, then loaded); without gcc the SX virtual machine gives the same numbers ~2x slower;
 - replans warm-start a second IPOPT instance with the previous primal-dual solution shifted to the new
   start (warm-start options, relaxed stopping: see WARM_IPOPT_OPTIONS), falling back to a cold solve;
 - FATROP (settings.solver = "fatrop") solves the same, stage-wise ordered NLP from CasADi's flat SX
@@ -28,6 +28,8 @@ import numpy as np
 
 from ..mission.config import GRAVITY_M_S2, GripperGeometry, Obstacle, PlannerSettings, VehicleLimits
 from ..trajectory import Trajectory, sample_times_s
+from .codegen import default_cache_dir
+from .derivatives import StagewiseDerivatives, stagewise_functions
 from .guess import initial_guess
 from .ocp import OcpOptions, PerchingOcp
 
@@ -190,10 +192,11 @@ class Planner:
         # IPOPT's derivatives: "stagewise" = grad/Jacobian/Hessian assembled from per-stage SX derivatives
         # (builds ~10x faster than the flat symbolic Hessian, same numbers), or "flat" (CasADi's own, SX)
         self.derivatives = derivatives
+        sw: StagewiseDerivatives | None = None
         if derivatives == "stagewise":
             sw = self._stagewise(compile_dir)
-            self._ipopt_nlp = sw["nlp"]
-            opts.update({"expand": False, "grad_f": sw["grad_f"], "jac_g": sw["jac_g"], "hess_lag": sw["hess_lag"]})
+            self._ipopt_nlp = sw.nlp
+            opts.update({"expand": False, "grad_f": sw.grad_f, "jac_g": sw.jac_g, "hess_lag": sw.hess_lag})
         elif derivatives == "flat":
             self._ipopt_nlp = self.ocp.nlp
         else:
@@ -214,8 +217,9 @@ class Planner:
         # dense sampler: from node x_k, the NLP's own integrator with u_k over tau in [0, h]
         # (so the 100 Hz table passes exactly through the nodes and obeys the same model);
         # compiled with the stage derivatives when those are
-        self._dense = self.ocp.step_fast if derivatives == "stagewise" else self.ocp.fun["step"]
-        self._tip_thrust = self.ocp.tip_thrust_fast if derivatives == "stagewise" else self.ocp.tip_thrust
+        self._dense = sw.step if sw is not None else self.ocp.fun["step"]
+        self._tip_thrust = sw.tip_thrust if sw is not None else self.ocp.tip_thrust
+        self.compiled_library = sw.library if sw is not None else None   # the cached .so, if any
         self._dense_map = {}
         self._tip_thrust_maps = {}
         self._tip = self.ocp.fun["tip"]
@@ -249,31 +253,23 @@ class Planner:
                                           {**self._ipopt_options, **self.WARM_IPOPT_OPTIONS})
             self.build_time_s = getattr(self, "build_time_s", 0.0) + time.perf_counter() - t0
 
-    def _stagewise(self, compile_dir):
+    def _stagewise(self, compile_dir) -> StagewiseDerivatives:
         """Stage-wise derivative functions, compiled to C and cached when possible.
 
-        compile_dir="auto": $SPARO_PLANNER_CACHE, else $XDG_CACHE_HOME/sparo-mission, else
-        ~/.cache/sparo-mission, if gcc is on the PATH. The library is keyed by the hash of the generated
-        code (so by vehicle/gripper/settings/N/obstacle count and CasADi version); the first build of a new
-        configuration compiles it (~3-8 s here), later builds load it. None: CasADi's SX virtual machine
-        (same numbers, ~5x slower derivative evaluation). Any compile/load problem falls back to None.
+        compile_dir="auto": codegen.default_cache_dir() (None without gcc). None: CasADi's SX virtual
+        machine (same numbers, ~5x slower derivative evaluation). Any compile/load problem falls back
+        to None.
         """
         if compile_dir == "auto":
-            import os
-            import shutil
-            compile_dir = None
-            if shutil.which("gcc"):
-                base = os.environ.get("SPARO_PLANNER_CACHE") or os.path.join(
-                    os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "sparo-mission")
-                compile_dir = base
+            compile_dir = default_cache_dir()
         if compile_dir is not None:
             try:
-                return self.ocp.stagewise_functions(compile_dir)
+                return stagewise_functions(self.ocp, compile_dir)
             except Exception as exc:  # compiler missing or broken: the VM gives the same numbers
                 import logging
                 logging.getLogger(__name__).warning("planner: compiled derivatives unavailable (%s); using SX VM",
                                                     str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-        return self.ocp.stagewise_functions(None)
+        return stagewise_functions(self.ocp, None)
 
     def _build_fatrop(self, extra: dict | None = None):
         """FATROP (ships with CasADi): structure detected from the stage-wise ordering of ocp.py."""

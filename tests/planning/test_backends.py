@@ -34,9 +34,9 @@ def test_fatrop_finds_the_ipopt_solution(planner, vehicle, gripper, settings, re
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 def test_compiled_stage_derivatives_give_the_same_iterates(vehicle, gripper, settings, pole, tmp_path_factory):
     compiled = Planner(vehicle, gripper, settings, compile_dir=str(tmp_path_factory.mktemp("cc")))
-    assert compiled.ocp.compiled_library is not None
+    assert compiled.compiled_library is not None
     vm = Planner(vehicle, gripper, settings, compile_dir=None)
-    assert vm.ocp.compiled_library is None
+    assert vm.compiled_library is None
     r = compiled.solve(StartState(p_m=START), anchor_m=ANCHOR, obstacles=pole)
     ref = vm.solve(StartState(p_m=START), anchor_m=ANCHOR, obstacles=pole)
     assert r.ok and r.iterations == ref.iterations
