@@ -49,7 +49,7 @@ class EventLog:
         self._next_state_s = -math.inf
         self.path = Path(path)
         self._clock = clock
-        self._f = open(self.path, "a", encoding="utf-8", buffering=1)   # line-buffered: never lost
+        self._f = open(self.path, "w", encoding="utf-8", buffering=1)   # line-buffered: never lost
         self._gripper_seen = 0
         self._collisions_seen = 0
         self._warned = False

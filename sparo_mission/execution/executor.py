@@ -23,11 +23,13 @@ from typing import Any, Callable
 
 from sparo_mission.execution import machine as table
 from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.frames import point_body_to_world
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.phases import (
     approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
 )
 from sparo_mission.phases.base import MissionData, PhaseResult, Source
+from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import ExitCode, RateThrustTarget, Setpoint, Vec3, VehicleState
 
 _log = logging.getLogger(__name__)
@@ -54,7 +56,7 @@ PHASE_RUN: dict[str, Callable[[Any], Any]] = {
 # phases whose log line names the target
 _TARGET_STATES = {"approach", "perch", "retreat", "dwell", "release.yaw_open", "release.unwind", "detach", "stay"}
 
-# events written to the log but not shown to the operator (echo, live status)
+# events written to the log but not shown to the operator (live status)
 _QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
 
 MONITOR_PERIOD_S = 0.02
@@ -202,8 +204,7 @@ class Executor:
     """Flies one mission over `port` (a VehiclePort). `await run()` returns the exit code."""
 
     def __init__(self, mission: Mission, port: Any, log: Any, planner: Any, *,
-                 connect_url: str | None = None, connect_timeout_s: float = 30.0,
-                 echo: Callable[[str], None] | None = None, rate_hz: float = 100.0,
+                 connect_url: str | None = None, connect_timeout_s: float = 30.0, rate_hz: float = 100.0,
                  watchdog_thread: bool = True, configure_parameters: bool = False,
                  observer: Any = None, on_end: Callable[[], None] | None = None):
         self.mission = mission
@@ -214,12 +215,11 @@ class Executor:
         self.connect_timeout_s = connect_timeout_s
         # dry run: bring the simulated vehicle's parameters to the required values before the checks
         self.configure_parameters = configure_parameters
-        self.echo = echo
         # live status (duck-typed: on_phase(name, target=None, **fields), on_event(name, **fields),
         # e.g. sparo_mission.status.StatusView); told every phase line and every shown event
         self.observer = observer
         # called once after the stream has stopped, before the result line (the last line of the
-        # log): the app logs the link capture there
+        # log): run_mission logs the link capture there
         self.on_end = on_end
         self.data = MissionData()
         self.last_abort: dict[str, Any] | None = None
@@ -269,9 +269,7 @@ class Executor:
                     item.ack.set_result(self._ack(before, ok))
         finally:
             await self._cancel_phase()
-            for t in monitors:
-                t.cancel()
-            await asyncio.gather(*monitors, return_exceptions=True)
+            await cancel_and_wait(*monitors)
             await self.watchdog.stop()
             await self.streamer.stop()
         stats = self.streamer.stats()
@@ -316,12 +314,9 @@ class Executor:
         }
 
     def tip_at_anchor(self, margin_m: float = 0.1) -> bool:
-        from sparo_mission.phases.base import norm, rotate, sub
-
         st = self.port.state
-        r = rotate(st.q, self.mission.gripper.tip_offset_m)
-        tip = (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
-        return norm(sub(tip, self.target.anchor_m)) < self.target.diameter_m / 2 + margin_m
+        tip = point_body_to_world(st.p_m, st.q, self.mission.gripper.tip_offset_m)
+        return math.dist(tip, self.target.anchor_m) < self.target.diameter_m / 2 + margin_m
 
     # --------------------------------------------------------------------- services for phases
     def stream(self, source: Source) -> None:
@@ -351,8 +346,6 @@ class Executor:
         if event in _QUIET_EVENTS:
             return
         self._observe("on_event", event, **fields)
-        if self.echo is not None:
-            self.echo(f"{self.log.now_s():7.2f}  event  {event}" + _brief(fields))
 
     def _observe(self, method: str, name: str, **fields: Any) -> None:
         if self.observer is None:
@@ -386,8 +379,6 @@ class Executor:
         self.log.phase(log_name, **fields)
         self._observe("on_phase", log_name, **fields)
         self.phases_seen.append(log_name)
-        if self.echo is not None:
-            self.echo(f"{self.log.now_s():7.2f}  phase  {log_name}" + _brief(fields))
 
     async def _on_exit(self, name: str, ev) -> None:
         await self._cancel_phase()
@@ -396,12 +387,7 @@ class Executor:
         task, self._task = self._task, None
         if self._ctx is not None:
             self._ctx.alive = False
-        if task is not None and not task.done() and task is not asyncio.current_task():
-            task.cancel()
-            try:
-                await task
-            except (asyncio.CancelledError, Exception):
-                pass
+        await cancel_and_wait(task)
 
     async def _run_phase(self, ctx: _Ctx, fn) -> None:
         try:
@@ -548,15 +534,3 @@ class Executor:
                 self.event("battery_low", battery_pct=pct, limit_pct=limit)
                 self._post_once("battery", "abort", reason=f"battery low ({pct:.0f} %)", outcome="failed")
 
-
-def _brief(fields: dict[str, Any]) -> str:
-    parts = []
-    for k, v in fields.items():
-        if isinstance(v, float):
-            v = f"{v:.3f}"
-        elif isinstance(v, (list, tuple)):
-            v = "[" + ", ".join(f"{x:.3f}" if isinstance(x, float) else str(x) for x in v) + "]"
-        elif isinstance(v, dict):
-            continue
-        parts.append(f"{k}={v}")
-    return ("  " + " ".join(parts)) if parts else ""

@@ -5,9 +5,11 @@ import asyncio
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable, Protocol
+from typing import Any, Callable, Protocol
 
-from sparo_mission.frames import YawUnwrapper, level_quat, wrap_pi  # noqa: F401  (re-exported for the phases)
+from sparo_mission.frames import (  # noqa: F401  (re-exported for the phases)
+    YawUnwrapper, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
+)
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
 
@@ -107,22 +109,10 @@ async def ticks(period_s: float = TELEMETRY_PERIOD_S):
         await asyncio.sleep(max(0.0, t0 + k * period_s - now_s()))
 
 
-def rotate(q: tuple[float, float, float, float], v: Vec3) -> Vec3:
-    """Rotate body vector `v` into the world by unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
-    tx, ty, tz = 2 * (y * vz - z * vy), 2 * (z * vx - x * vz), 2 * (x * vy - y * vx)
-    return (vx + w * tx + (y * tz - z * ty),
-            vy + w * ty + (z * tx - x * tz),
-            vz + w * tz + (x * ty - y * tx))
-
-
 def tip_m(ctx: PhaseContext, st: VehicleState | None = None) -> Vec3:
     """Gripper tip position p + R r_tip (eq. 10), ENU, from telemetry."""
     st = st or ctx.state
-    r = rotate(st.q, ctx.mission.gripper.tip_offset_m)
-    return (st.p_m[0] + r[0], st.p_m[1] + r[1], st.p_m[2] + r[2])
+    return point_body_to_world(st.p_m, st.q, ctx.mission.gripper.tip_offset_m)
 
 
 def norm(v: Vec3) -> float:
@@ -168,12 +158,6 @@ def perched_thrust_n(ctx: PhaseContext) -> float:
 def hold_position(p_m: Vec3, yaw_rad: float) -> Source:
     """Stay at p_m with yaw_rad."""
     sp = PositionTarget(p_m=tuple(p_m), yaw_rad=wrap_pi(yaw_rad))
-    return lambda t_s: sp
-
-
-def hold_position_yawing(p_m: Vec3, yaw_rate_rad_s: float) -> Source:
-    """Hold p_m while turning at a constant yaw rate (a yaw-rate position target)."""
-    sp = PositionTarget(p_m=tuple(p_m), yaw_rad=None, yaw_rate_rad_s=yaw_rate_rad_s)
     return lambda t_s: sp
 
 
@@ -259,6 +243,3 @@ def level_thrust(f0_n: float, f1_n: float, ramp_s: float, yaw_rad: float) -> Sou
         return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=f0_n + (f1_n - f0_n) * s, q=q)
 
     return source
-
-
-Waiter = Callable[[], Awaitable[Any]]
