@@ -67,7 +67,7 @@ _MISS_REASON_PRIORITY = ("fault_no_close", "too_large", "cable_wound", "off_acti
                          "lateral_offset", "below_activation_force")
 
 
-def _worse(a: str, b: str) -> str:
+def worse_reason(a: str, b: str) -> str:
     """The more telling of two reasons a contact episode did not trigger."""
     pa = _MISS_REASON_PRIORITY.index(a) if a in _MISS_REASON_PRIORITY else len(_MISS_REASON_PRIORITY)
     pb = _MISS_REASON_PRIORITY.index(b) if b in _MISS_REASON_PRIORITY else len(_MISS_REASON_PRIORITY)
@@ -201,6 +201,10 @@ class Gripper:
         x = abs(self.winding_angle_rad) / self.params.full_winding_angle_rad
         return min(1.0, max(0.0, 2.0 * x - 1.0))
 
+    def open_episode_reasons(self) -> list[str]:
+        """Why each contact still touching has not triggered (its "missed" event comes when it ends)."""
+        return list(self._episode.values())
+
     def last_event(self, kind: str) -> GripperEvent | None:
         for ev in reversed(self.events):
             if ev.kind == kind:
@@ -225,7 +229,7 @@ class Gripper:
                 self._episode.pop(contact.target_name, None)
                 self.events.append(GripperEvent("triggered", t_s, contact.target_name, value=force))
             elif contact.target_name in self._episode:
-                self._episode[contact.target_name] = _worse(self._episode[contact.target_name],
+                self._episode[contact.target_name] = worse_reason(self._episode[contact.target_name],
                                                             reason or "below_activation_force")
 
         if self.state is GripperState.CLOSING and t_s >= self._trigger_t_s + p.closure_time_s - 1e-9:

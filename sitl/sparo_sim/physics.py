@@ -12,9 +12,10 @@ level at rest on the ground or hanging still from a perch (as ArduPilot's JSON b
 The same object serves our emulated autopilot (``autopilot.py``, through :mod:`sparo_sim.controller`)
 and ArduPilot's JSON SITL backend (PWM -> :func:`sparo_sim.motors.pwm_to_thrust_fraction`).
 
-Perching: once the claws are closed the tip is held (stiff spring-damper) at the palm, one target
-radius from the target's axis; the claw holder can swing around the target but not pivot on it, and
-sits on a free bearing about body z, so the attachment transmits force but no yaw torque - yaw couples
+Perching: once the claws are closed the palm centre (on the body z axis, one target radius - a
+square's half side - above the tip) is held (stiff spring-damper) on the target's axis: a target
+caught off-centre is pulled into the palm, the vehicle can swing around the target but not pivot
+along it, and the claw holder sits on a free bearing about body z, so the attachment transmits force but no yaw torque - yaw couples
 only through the gripper's winding cable (:mod:`sparo_sim.gripper`). A perched vehicle with idle motors
 hangs vertically below its cable or branch. After the snap the claws release the target (no point
 constraint), but while the open claws still straddle it (the gripper's ``holder_held``) the target lies
@@ -246,12 +247,14 @@ class Physics:
         f = self.frame
         self.reset(tgt.anchor_ned_m, yaw_rad, new_flight=new_flight)
         sag_m = f.total_mass_kg * GRAVITY_M_S2 / self.contact.attach_stiffness_n_per_m
-        palm = (tgt.anchor_ned_m[0], tgt.anchor_ned_m[1], tgt.anchor_ned_m[2] + tgt.radius_m)
         r = quat_to_rotmat(self.body.quat_wxyz)
+        z_b = (r[2], r[5], r[8])
+        seat = tgt.support_m(self._across(tgt.axis_ned, z_b))
+        palm = (tgt.anchor_ned_m[0], tgt.anchor_ned_m[1], tgt.anchor_ned_m[2] + seat)  # the tip, seated
         tip_off = rot_apply(r, f.gripper_tip_frd_m)
         self.body.pos_ned_m = (palm[0] - tip_off[0], palm[1] - tip_off[1], palm[2] - tip_off[2] + sag_m)
         self.gripper.set_closed_on(target_name, self.time_s)
-        self._anchor = self._new_anchor(tgt, palm, self.time_s, seat_time_s=0.0)
+        self._anchor = self._new_anchor(tgt, palm, z_b, self.time_s, seat_time_s=0.0)
         self._state_cache = None
         self._imu_noisy = None
 
@@ -420,12 +423,11 @@ class Physics:
                 for centre_b, radius in subs:
                     off, v = self._point_velocity(r, centre_b)
                     c_ned = (p[0] + off[0], p[1] + off[1], p[2] + off[2])
-                    a, d = tgt.closest_axis_point(c_ned)
-                    pen = tgt.radius_m + radius - d
-                    if pen <= 0.0 or d < 1e-9:
+                    hit = tgt.sphere_contact(c_ned, radius)
+                    if hit is None:
                         continue
                     touching = True
-                    n_hat = ((c_ned[0] - a[0]) / d, (c_ned[1] - a[1]) / d, (c_ned[2] - a[2]) / d)
+                    pen, n_hat = hit
                     f = self._spring_contact(n_hat, pen, v, cp.target_stiffness_n_per_m, cp.target_damping_n_s_per_m)
                     self._add(acc, (off[0] - radius * n_hat[0], off[1] - radius * n_hat[1],
                                     off[2] - radius * n_hat[2]), f)
@@ -521,7 +523,7 @@ class Physics:
         g.observe(t, contact)
         now_attached = g.attached_target is not None
         if now_attached and not was_closed and self._anchor is None:
-            self._anchor = self._new_anchor(self.world.target(g.attached_target), tip, t, cp.seat_time_s)
+            self._anchor = self._new_anchor(self.world.target(g.attached_target), tip, z_b, t, cp.seat_time_s)
         if not now_attached:
             self._anchor = None
             self.attach_force_ned_n = (0.0, 0.0, 0.0)
@@ -548,10 +550,8 @@ class Physics:
         centre_b = (f.gripper_tip_frd_m[0], f.gripper_tip_frd_m[1], f.gripper_tip_frd_m[2] + rg)
         c_off, c_v = self._point_velocity(r, centre_b)
         c_ned = (p[0] + c_off[0], p[1] + c_off[1], p[2] + c_off[2])
-        a, d = tgt.closest_axis_point(c_ned)
-        pen = tgt.radius_m + rg - d
+        hit = tgt.sphere_contact(c_ned, rg)
         # lateral offset of the axis from the tip, perpendicular to body z and to the axis
-        _, d_tip = tgt.closest_axis_point(tip)
         _, lateral = self._lateral_offset(tgt, tip, z_b)
 
         force = None
@@ -559,8 +559,8 @@ class Physics:
         normal_n = 0.0
         on_surface = False
         key = ("gripper", tgt.name)
-        if pen > 0.0 and d > 1e-9 and not skip_force:
-            n_hat = ((c_ned[0] - a[0]) / d, (c_ned[1] - a[1]) / d, (c_ned[2] - a[2]) / d)
+        if hit is not None and not skip_force:
+            pen, n_hat = hit
             force = self._spring_contact(n_hat, pen, c_v, cp.target_stiffness_n_per_m, cp.target_damping_n_s_per_m)
             normal_n = force[0] * n_hat[0] + force[1] * n_hat[1] + force[2] * n_hat[2]
             # activation surface: target "above" the gripper as seen from the body (n_hat is pushed along +z_b)
@@ -575,7 +575,7 @@ class Physics:
             self._active_contacts.discard(key)
         report = TipContact(target_name=tgt.name, diameter_m=tgt.diameter_m, normal_force_n=max(0.0, normal_n),
                             on_activation_surface=on_surface, lateral_offset_m=lateral,
-                            surface_gap_m=d_tip - tgt.radius_m)
+                            surface_gap_m=tgt.surface_distance_m(tip))
         return report, force, off_contact
 
     @staticmethod
@@ -613,46 +613,60 @@ class Physics:
             self._add(acc, tip_off, (n * u[0], n * u[1], n * u[2]))
 
     @staticmethod
-    def _new_anchor(tgt: CylinderTarget, tip: Vec3, t_s: float, seat_time_s: float) -> dict:
-        """Perch constraint state: where along the target's axis the claws hold, and the radius the
-        tip is pulled to (from where it was at closure to the palm on the surface, over the seat time)."""
-        a, d = tgt.closest_axis_point(tip)
+    def _across(w: Vec3, z_b: Vec3) -> Vec3:
+        """Body z (down) across the target's axis, as a unit vector: axis -> tip when seated."""
+        k = z_b[0] * w[0] + z_b[1] * w[1] + z_b[2] * w[2]
+        u = (z_b[0] - k * w[0], z_b[1] - k * w[1], z_b[2] - k * w[2])
+        n = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+        return (u[0] / n, u[1] / n, u[2] / n) if n > 1e-6 else z_b
+
+    @classmethod
+    def _new_anchor(cls, tgt: CylinderTarget, tip: Vec3, z_b: Vec3, t_s: float, seat_time_s: float) -> dict:
+        """Perch constraint state. The claws pull the target into the palm (paper II-A): the palm
+        centre - the body point on the body z axis one seat distance above the tip (the target's
+        radius; a square's half side) - is held on the target's axis at a fixed place along it. At
+        closure the palm centre may be off the axis (caught off-centre, short of the surface, or
+        pressed past it); that offset ``e0`` is pulled in over the seat time."""
+        u = cls._across(tgt.axis_ned, z_b)
+        r_seat = tgt.support_m(u)
+        palm = (tip[0] - r_seat * z_b[0], tip[1] - r_seat * z_b[1], tip[2] - r_seat * z_b[2])
+        a, _ = tgt.closest_axis_point(palm)
         w, o = tgt.axis_ned, tgt.anchor_ned_m
         s_axial = (a[0] - o[0]) * w[0] + (a[1] - o[1]) * w[1] + (a[2] - o[2]) * w[2]
-        return {"target": tgt, "axis_pt": a, "s_axial": s_axial, "r_from": max(d, tgt.radius_m),
-                "r_to": tgt.radius_m, "t0": t_s, "T": seat_time_s}
+        e0 = (palm[0] - a[0], palm[1] - a[1], palm[2] - a[2])
+        return {"target": tgt, "axis_pt": a, "s_axial": s_axial, "r_seat": r_seat, "e0": e0,
+                "t0": t_s, "T": seat_time_s}
 
     def _attachment(self, r, tip: Vec3, tip_off: Vec3, tip_v: Vec3, z_b: Vec3, acc, dt_s: float) -> None:
-        """Closed claws on the target: the tip is held at the palm radius from the target's axis at a
-        fixed place along it; the claw holder may swing *around* the target (a hanging vehicle settles
-        vertically below a cable or branch) but not pivot on it: body z is held radial. No yaw
-        torque: the holder sits on a free bearing about body z (the cable torque is separate)."""
+        """Closed claws on the target: the palm centre is held on the target's axis at a fixed place
+        along it (spring-damper). The vehicle may swing *around* the target (a rotation about the
+        axis does not move the palm, so a hanging vehicle settles vertically below a cable or branch)
+        but not pivot along it: body z is held across the axis. No yaw torque: the holder sits on a
+        free bearing about body z (the cable torque is separate). A target caught beside the palm
+        is pulled in, which turns the vehicle about its centre of mass rather than dragging it
+        (paper II-A: the claws pull the object into the palm)."""
         cp = self.contact
         an = self._anchor
         tgt = an["target"]
         w = tgt.axis_ned
         a = an["axis_pt"]
-        dx, dy, dz = tip[0] - a[0], tip[1] - a[1], tip[2] - a[2]
-        da = dx * w[0] + dy * w[1] + dz * w[2]
-        px, py, pz = dx - da * w[0], dy - da * w[1], dz - da * w[2]   # radial offset of the tip
-        dist = math.sqrt(px * px + py * py + pz * pz)
-        u = (px / dist, py / dist, pz / dist) if dist > 1e-6 else z_b  # radial unit: axis -> tip
+        u = self._across(w, z_b)                      # axis -> tip direction once seated
         s = min(1.0, max(0.0, (self.time_s - an["t0"]) / max(an["T"], 1e-9)))
         # the inward-curved claws let the vehicle down a few cm as the cable opens them (paper IV-B)
-        radius = (an["r_from"] + s * (an["r_to"] - an["r_from"])
-                  + self.gripper.params.release_drop_m * self.gripper.opening_fraction)
-        target_pt = (a[0] + radius * u[0], a[1] + radius * u[1], a[2] + radius * u[2])
-        # spring toward the target point; damping on radial and axial motion only (free to swing)
-        t_hat = cross(w, u)
-        vt = tip_v[0] * t_hat[0] + tip_v[1] * t_hat[1] + tip_v[2] * t_hat[2]
-        vd = (tip_v[0] - vt * t_hat[0], tip_v[1] - vt * t_hat[1], tip_v[2] - vt * t_hat[2])
+        radius = an["r_seat"] + self.gripper.params.release_drop_m * self.gripper.opening_fraction
+        tf = self.frame.gripper_tip_frd_m
+        palm_off, palm_v = self._point_velocity(r, (tf[0], tf[1], tf[2] - radius))
+        p = self.body.pos_ned_m
+        palm = (p[0] + palm_off[0], p[1] + palm_off[1], p[2] + palm_off[2])
+        e0 = an["e0"]
+        target_pt = (a[0] + (1.0 - s) * e0[0], a[1] + (1.0 - s) * e0[1], a[2] + (1.0 - s) * e0[2])
         k, c = cp.attach_stiffness_n_per_m, cp.attach_damping_n_s_per_m
-        force = (k * (target_pt[0] - tip[0]) - c * vd[0],
-                 k * (target_pt[1] - tip[1]) - c * vd[1],
-                 k * (target_pt[2] - tip[2]) - c * vd[2])
-        self._add(acc, tip_off, force)
+        force = (k * (target_pt[0] - palm[0]) - c * palm_v[0],
+                 k * (target_pt[1] - palm[1]) - c * palm_v[1],
+                 k * (target_pt[2] - palm[2]) - c * palm_v[2])
+        self._add(acc, palm_off, force)
         self.attach_force_ned_n = force
-        # tilt restraint: body z held radial (claws clamp the target); swing about the axis damped
+        # tilt restraint: body z held across the axis (claws clamp the target); swing about the axis damped
         e = cross(z_b, u)
         w_ned = rot_apply(r, self.body.omega_frd_rad_s)
         wz = w_ned[0] * z_b[0] + w_ned[1] * z_b[1] + w_ned[2] * z_b[2]

@@ -11,7 +11,14 @@ mistake there cannot cancel itself out in tests.
 
 Only the keys below are read; everything else in the file (the application's schema has many more)
 is ignored: ``name``, ``vehicle.mass_kg``, ``start_m``, ``targets[].{name, anchor_m, diameter_m,
-axis_deg, length_m}``, ``obstacles[].{center_m, radius_m}``, ``gripper.tip_offset_m``.
+axis_deg, length_m, section}``, ``obstacles[].{center_m, radius_m}``, ``gripper.tip_offset_m``.
+
+Target sections (paper Fig. 8): ``round`` (cable, branch, pole; the default) or ``square`` (a beam
+with faces up/down and sideways). A square's ``diameter_m`` is its *outer* diameter, the diagonal
+(Fig. 8b maps square targets to their outer diameter), so its side is ``diameter_m / sqrt 2``.
+Contacts ask the target for the geometry (:meth:`CylinderTarget.sphere_contact`,
+:meth:`~CylinderTarget.surface_distance_m`, :meth:`~CylinderTarget.support_m`), so both sections
+go through the same physics.
 """
 
 from __future__ import annotations
@@ -44,19 +51,100 @@ def axis_deg_enu_to_ned_unit(axis_deg: float) -> Vec3:
     return (math.sin(a), math.cos(a), 0.0)
 
 
+SECTIONS = ("round", "square")
+
+
 @dataclass(frozen=True)
 class CylinderTarget:
-    """A perch target: a horizontal cylinder (cable, branch, pole) through ``anchor_ned_m``."""
+    """A perch target: a horizontal cylinder (cable, branch, pole) or square beam through ``anchor_ned_m``."""
 
     name: str
     anchor_ned_m: Vec3
-    diameter_m: float
+    diameter_m: float                 # round: diameter; square: outer diameter (diagonal)
     axis_ned: Vec3 = (1.0, 0.0, 0.0)  # unit vector
     length_m: float = DEFAULT_TARGET_LENGTH_M
+    section: str = "round"            # "round" | "square" (faces up/down and sideways)
+
+    def __post_init__(self) -> None:
+        if self.section not in SECTIONS:
+            raise ValueError(f"target {self.name!r}: section {self.section!r} is not one of {', '.join(SECTIONS)}")
 
     @property
     def radius_m(self) -> float:
+        """Outer radius (a square's half diagonal): every point of the section lies within it."""
         return 0.5 * self.diameter_m
+
+    @property
+    def half_side_m(self) -> float:
+        """Square: half the side (``diameter_m / (2 sqrt 2)``); round: the radius."""
+        return self.radius_m / math.sqrt(2.0) if self.section == "square" else self.radius_m
+
+    def _cross_axes(self) -> tuple[Vec3, Vec3]:
+        """Unit vectors across the axis: e1 horizontal, e2 as close to NED down as the axis allows."""
+        wx, wy, wz = self.axis_ned
+        dz = 1.0 - wz * wz  # down minus its component along the axis, normalised
+        e2 = (-wz * wx, -wz * wy, dz)
+        n2 = math.sqrt(e2[0] ** 2 + e2[1] ** 2 + e2[2] ** 2)
+        e2 = (e2[0] / n2, e2[1] / n2, e2[2] / n2) if n2 > 1e-9 else (1.0, 0.0, 0.0)
+        e1 = (wy * e2[2] - wz * e2[1], wz * e2[0] - wx * e2[2], wx * e2[1] - wy * e2[0])
+        return e1, e2
+
+    def sphere_contact(self, c_ned: Vec3, r_m: float) -> tuple[float, Vec3] | None:
+        """Contact of a sphere (centre ``c_ned``, radius ``r_m``) with the target: (penetration [m],
+        unit normal from the target toward the sphere centre), or None when they do not touch."""
+        a, d = self.closest_axis_point(c_ned)
+        if self.section == "round":
+            pen = self.radius_m + r_m - d
+            if pen <= 0.0 or d < 1e-9:
+                return None
+            return pen, ((c_ned[0] - a[0]) / d, (c_ned[1] - a[1]) / d, (c_ned[2] - a[2]) / d)
+        if d - self.radius_m >= r_m:
+            return None
+        v = (c_ned[0] - a[0], c_ned[1] - a[1], c_ned[2] - a[2])
+        e1, e2 = self._cross_axes()
+        x = v[0] * e1[0] + v[1] * e1[1] + v[2] * e1[2]
+        y = v[0] * e2[0] + v[1] * e2[1] + v[2] * e2[2]
+        h = self.half_side_m
+        qx, qy = max(-h, min(h, x)), max(-h, min(h, y))
+        delta = (v[0] - qx * e1[0] - qy * e2[0], v[1] - qx * e1[1] - qy * e2[1], v[2] - qx * e1[2] - qy * e2[2])
+        dist = math.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+        if dist > 1e-9:
+            pen = r_m - dist
+            if pen <= 0.0:
+                return None
+            return pen, (delta[0] / dist, delta[1] / dist, delta[2] / dist)
+        # centre inside the beam: push out through the nearest face
+        if h - abs(x) < h - abs(y):
+            s = 1.0 if x >= 0.0 else -1.0
+            return r_m + h - abs(x), (s * e1[0], s * e1[1], s * e1[2])
+        s = 1.0 if y >= 0.0 else -1.0
+        return r_m + h - abs(y), (s * e2[0], s * e2[1], s * e2[2])
+
+    def surface_distance_m(self, p_ned: Vec3) -> float:
+        """Distance from ``p_ned`` to the target's surface (negative inside)."""
+        a, d = self.closest_axis_point(p_ned)
+        if self.section == "round":
+            return d - self.radius_m
+        v = (p_ned[0] - a[0], p_ned[1] - a[1], p_ned[2] - a[2])
+        e1, e2 = self._cross_axes()
+        x = abs(v[0] * e1[0] + v[1] * e1[1] + v[2] * e1[2])
+        y = abs(v[0] * e2[0] + v[1] * e2[1] + v[2] * e2[2])
+        h = self.half_side_m
+        ax2 = max(0.0, d * d - x * x - y * y)  # beyond the ends
+        ox, oy = max(0.0, x - h), max(0.0, y - h)
+        if ox == 0.0 and oy == 0.0 and ax2 <= 1e-18:
+            return -min(h - x, h - y)
+        return math.sqrt(ox * ox + oy * oy + ax2)
+
+    def support_m(self, u_ned: Vec3) -> float:
+        """How far the section reaches from the axis in the direction ``u_ned`` (a unit vector across
+        the axis): where a flat palm pressed against the target from that side sits."""
+        if self.section == "round":
+            return self.radius_m
+        e1, e2 = self._cross_axes()
+        h = self.half_side_m
+        return h * (abs(u_ned[0] * e1[0] + u_ned[1] * e1[1] + u_ned[2] * e1[2])
+                    + abs(u_ned[0] * e2[0] + u_ned[1] * e2[1] + u_ned[2] * e2[2]))
 
     def closest_axis_point(self, p_ned: Vec3) -> tuple[Vec3, float]:
         """Point on the (finite) axis closest to ``p_ned`` and the distance to it."""
@@ -121,6 +209,7 @@ class World:
                 diameter_m=float(t["diameter_m"]),
                 axis_ned=axis_deg_enu_to_ned_unit(t.get("axis_deg", 90.0)),
                 length_m=float(t.get("length_m", DEFAULT_TARGET_LENGTH_M)),
+                section=str(t.get("section", "round")),
             ))
         obstacles = tuple(
             SphereObstacle(center_ned_m=enu_to_ned(o["center_m"]), radius_m=float(o["radius_m"]),
