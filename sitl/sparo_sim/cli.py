@@ -3,6 +3,7 @@
     sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--speedup K | --max-speed]
               [--payload-kg M] [--wind N,E,D] [--fault SPEC ...] [--ekf-ready-s S]
               [--truth-port P] [--seed N] [--param-names 4.8|legacy] [--stream-default]
+    sparo-sim envelope [MISSION] --out DIR [...]     the perching envelope (sparo_sim.envelope.cli)
 
 Default: sends to udp:127.0.0.1:14540 (connect with ``udpin://127.0.0.1:14540``), real time.
 """
@@ -59,6 +60,11 @@ def parse_wind(text: str) -> tuple[float, float, float]:
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["envelope"]:  # sparo-sim envelope ...: the perching-envelope sweep
+        from sparo_sim.envelope.cli import main as envelope_main
+
+        return envelope_main(argv[1:])
     args = build_parser().parse_args(argv)
     if args.ardupilot_json:
         return json_backend.main_from_args(args)
