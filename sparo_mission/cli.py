@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import sys
 from datetime import datetime, timezone
@@ -31,11 +32,49 @@ def default_log_dir() -> Path:
     return Path("logs") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
+def _envelope(args: argparse.Namespace):
+    """The measured perching envelope (--envelope FILE, else the packaged one)."""
+    from sparo_mission.mission.envelope import EnvelopeError, load_envelope
+
+    try:
+        return load_envelope(getattr(args, "envelope", None))
+    except EnvelopeError as exc:
+        raise MissionError([str(exc)]) from None
+
+
+def _with_envelope_angle(mission: Mission, env) -> Mission:
+    """`planner.max_contact_angle_deg: envelope` -> the envelope's limit for the mission's targets."""
+    if not mission.planner.max_contact_angle_from_envelope:
+        return mission
+    import dataclasses
+
+    from sparo_mission.mission.envelope import resolve_contact_angle
+
+    angle = resolve_contact_angle(mission, env)
+    return dataclasses.replace(mission, planner=dataclasses.replace(mission.planner, max_contact_angle_rad=angle))
+
+
+def _envelope_verdict(problems: list[str], strict: bool) -> int:
+    """Print the envelope check: warnings, or with --strict errors (exit 2)."""
+    if problems and strict:
+        raise MissionError(problems)
+    for line in problems:
+        _error(f"warning: {line}")
+    return ExitCode.OK
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
+    from sparo_mission.mission.envelope import check
+
+    env = _envelope(args)
+    problems = check(mission, env)   # no trajectory: diameter and mass only (plan checks the approach)
+    _envelope_verdict(problems, args.strict)
     targets = ", ".join(t.name for t in mission.targets)
+    inside = "inside the measured envelope (diameter, mass)" if not problems else \
+        f"{len(problems)} envelope warning(s)"
     print(f"{mission.source}: ok - mission {mission.name!r}, {len(mission.targets)} target(s) ({targets}), "
-          f"{len(mission.obstacles)} obstacle(s)")
+          f"{len(mission.obstacles)} obstacle(s); {inside}")
     return ExitCode.OK
 
 
@@ -50,19 +89,29 @@ def _pick_target(mission: Mission, which: str | None):
 
 def cmd_plan(args: argparse.Namespace) -> int:
     mission = _load_mission(args.mission)
-    _, target = _pick_target(mission, args.target)
+    env = _envelope(args)
+    mission = _with_envelope_angle(mission, env)
+    index, target = _pick_target(mission, args.target)
+    from sparo_mission.mission.envelope import check, contact_approach
     from sparo_mission.planning import Planner, StartState
 
     planner = Planner(mission.vehicle, mission.gripper, mission.planner)
     result = planner.solve(StartState(p_m=mission.start_m, v_m_s=(0.0, 0.0, 0.0), yaw_rad=0.0),
                            anchor_m=target.anchor_m, obstacles=mission.obstacles)
     summary = {"mission": mission.name, "target": target.name, **result.summary()}
+    approach = contact_approach(result.trajectory, target) if result.ok else None
+    if approach is not None:   # the tip at the target's surface (the envelope's "at contact")
+        summary["contact_angle_deg"] = round(math.degrees(approach.angle_rad), 2)
+        summary["contact_speed_m_s"] = round(approach.speed_m_s, 4)
     if args.json:
         print(json.dumps(summary, indent=None if args.compact else 2))
     if not result.ok:
         _error(f"plan: mission {mission.name!r}, target {target.name!r}: no valid trajectory "
                f"({result.status}{': ' + result.message if getattr(result, 'message', '') else ''})")
         return ExitCode.INVALID_INPUT
+    # the planned target only: diameter, mass, and the approach at contact (angle, speed)
+    problems = [p for p in check(mission, env, {index: approach}) if "targets[" not in p or f"targets[{index}]" in p]
+    _envelope_verdict(problems, args.strict)
     if args.out:
         result.trajectory.to_csv(args.out)
     if args.plot:
@@ -71,7 +120,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         plot_trajectory(result, mission, target, args.plot)
     if not args.json:
         print(f"{mission.name}/{target.name}: {result.status} in {result.solve_time_s:.3f} s "
-              f"({result.iterations} iterations), T = {result.duration_s:.2f} s"
+              f"({result.iterations} iterations), T = {result.duration_s:.2f} s, contact "
+              f"{summary['contact_angle_deg']:.1f} deg / {summary['contact_speed_m_s']:.2f} m/s"
               + (f", written to {args.out}" if args.out else ""))
     return ExitCode.OK
 
@@ -108,6 +158,13 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
     return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
 
 
+def cmd_envelope(args: argparse.Namespace) -> int:
+    from sparo_mission import app
+
+    mission = _load_mission(args.mission) if args.mission else None   # invalid mission: exit 2 first
+    return app.envelope_sweep(mission, Path(args.out), args)
+
+
 def cmd_abort(args: argparse.Namespace) -> int:
     from sparo_mission import app
 
@@ -132,12 +189,20 @@ def cmd_graph(args: argparse.Namespace) -> int:
     return main_graph(args.out)
 
 
+def _envelope_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--envelope", metavar="FILE",
+                   help="measured perching envelope (default: the packaged one; sparo-mission envelope writes one)")
+    p.add_argument("--strict", action="store_true",
+                   help="a target, mass or planned approach outside the envelope is an error (exit 2)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sparo-mission", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("validate", help="check a mission file and exit (0 valid, 2 invalid)")
     p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
+    _envelope_options(p)
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("plan", help="plan the perching trajectory to one target")
@@ -147,7 +212,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--plot", metavar="PNG", help="draw the x-z view and the limits")
     p.add_argument("--target", metavar="NAME|INDEX", help="which target (default: the first)")
+    _envelope_options(p)
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("envelope", help="measure the perching envelope (Figs. 8-9) by simulated perches")
+    p.add_argument("mission", nargs="?", help="mission YAML: sweep its vehicle mass (default: 2.3 and 3.3 kg)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="runs.json, envelope.json (use with --envelope), success_map.png, envelope.md")
+    p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--reps", type=int, metavar="R", help="perches per grid cell (default 4; >= 2,000 perches)")
+    p.add_argument("--masses", metavar="KG,KG", help="masses to sweep instead")
+    p.add_argument("--blocks", metavar="LIST", help="map,square,speed (default: all)")
+    p.add_argument("--diameters", metavar="M,M", help="diameters of the map [m]")
+    p.add_argument("--angles", metavar="DEG,DEG", help="approach angles of the map [deg]")
+    p.add_argument("--speeds", metavar="M_S,M_S", help="contact speeds of the speed block [m/s]")
+    p.add_argument("--speed-range", metavar="LO,HI", help="contact speeds of the map [m/s] (default 0.2,0.6)")
+    p.add_argument("--offset-max", type=float, metavar="M",
+                   help="lateral offsets of the map within +-M [m] (default 0.02, a tracking error)")
+    p.add_argument("--workers", type=int, metavar="N", help="local processes (default: all cores)")
+    p.add_argument("--cluster", metavar="ADDRESS",
+                   help="run the perches on a Dask distributed scheduler, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_envelope)
 
     p = sub.add_parser("run", help="fly the mission on a real vehicle")
     p.add_argument("mission")

@@ -75,6 +75,11 @@ class PlannerSettings:
     nominal_speed_m_s: float = 0.5            # T_max = distance / this (sec. III)
     max_iterations: int = 1000                # IPOPT typically converges well within this
     solver: str = "ipopt"                     # "ipopt" (paper) or "fatrop"
+    # Extension of (15)-(16): near the anchor (tip within ocp.OcpOptions.contact_zone_m below it and
+    # inside rho_gate), the tip's velocity stays within this angle of the vertical. None = off;
+    # "envelope" in the file = the measured envelope's limit for the mission's targets (cli resolves it).
+    max_contact_angle_rad: float | None = None
+    max_contact_angle_from_envelope: bool = False
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,7 @@ class Target:
     diameter_m: float
     axis_rad: float = math.pi / 2             # horizontal cylinder axis, ENU CCW from east (90 deg = north)
     dwell_s: float = 5.0                      # time to stay perched
+    section: str = "round"                    # "round" or "square" (diameter_m = outer diameter, Fig. 8b)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ Each problem is one line `field.path: reason`.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from importlib import resources
 from pathlib import Path
@@ -99,6 +100,8 @@ def _describe(error: jsonschema.ValidationError) -> str:
         return f"{field}: {len(value)} items, {'at least' if kind == 'minItems' else 'at most'} {error.validator_value} allowed"
     if kind == "enum":
         return f"{field}: {value!r} is not one of {', '.join(map(str, error.validator_value))}"
+    if kind == "oneOf" and where and where[-1] == "max_contact_angle_deg":
+        return f"{field}: expected an angle in degrees (0 < angle <= 90) or \"envelope\", got {value!r}"
     if kind in ("minLength", "maxLength"):
         return f"{field}: length must be {'at least' if kind == 'minLength' else 'at most'} {error.validator_value}"
     return f"{field}: {error.message}"
@@ -141,8 +144,14 @@ def _build(data: dict[str, Any], source: str) -> cfg.Mission:
     vehicle = pick(v, cfg.VehicleLimits, {"max_body_rate_deg_s": ("max_body_rate_rad_s", rad),
                                           "max_tilt_deg": ("max_tilt_rad", rad)})
     gripper = pick(g, cfg.GripperGeometry, {"tip_offset_m": ("tip_offset_m", _vec)})
+    p = dict(p)
+    contact_angle = p.pop("max_contact_angle_deg", None)
     planner = pick(p, cfg.PlannerSettings, {"weights": ("weights", lambda w: cfg.StateWeights(**w)),
                                            "cone_angle_deg": ("cone_angle_rad", rad)})
+    if contact_angle == "envelope":
+        planner = dataclasses.replace(planner, max_contact_angle_from_envelope=True)
+    elif contact_angle is not None:
+        planner = dataclasses.replace(planner, max_contact_angle_rad=rad(contact_angle))
     perch = pick(pe, cfg.PerchSettings)
     release = pick(r, cfg.ReleaseSettings, {"yaw_rate_deg_s": ("yaw_rate_rad_s", rad),
                                            "stall_rate_deg_s": ("stall_rate_rad_s", rad),
@@ -152,7 +161,8 @@ def _build(data: dict[str, Any], source: str) -> cfg.Mission:
     safety = pick(s, cfg.SafetySettings)
     targets = tuple(
         cfg.Target(name=t["name"], anchor_m=_vec(t["anchor_m"]), diameter_m=float(t["diameter_m"]),
-                   axis_rad=rad(t.get("axis_deg", 90.0)), dwell_s=float(t.get("dwell_s", cfg.Target.dwell_s)))
+                   axis_rad=rad(t.get("axis_deg", 90.0)), dwell_s=float(t.get("dwell_s", cfg.Target.dwell_s)),
+                   section=t.get("section", "round"))
         for t in data["targets"]
     )
     obstacles = tuple(cfg.Obstacle(center_m=_vec(o["center_m"]), radius_m=float(o["radius_m"]))

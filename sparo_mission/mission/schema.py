@@ -72,6 +72,7 @@ PLANNER = _object({
     "nominal_speed_m_s": _positive(10.0),
     "max_iterations": {"type": "integer", "minimum": 10, "maximum": 100000},
     "solver": {"enum": ["ipopt", "fatrop"]},
+    "max_contact_angle_deg": {"oneOf": [_number(0.0, 90.0, exclusive_min=True), {"const": "envelope"}]},
 })
 
 PERCH = _object({
@@ -113,6 +114,7 @@ TARGET = _object({
     "diameter_m": _positive(2.0),
     "axis_deg": _number(-360.0, 360.0),
     "dwell_s": _number(0.0, 86400.0),
+    "section": {"enum": ["round", "square"]},
 }, required=("name", "anchor_m", "diameter_m"))
 
 OBSTACLE = _object({

@@ -37,6 +37,14 @@ Modelling decisions where the paper is silent (documented here, see also the pac
   End: tip (10) at the anchor, level ((R e3)_xy = 0), v = [0, 0, contact_speed], w = 0; yaw and
   vertical acceleration free.
 - T_min <= T_0 <= T_max as two linear rows at stage 0 with T_min, T_max parameters.
+- Optional contact-angle constraint (settings.max_contact_angle_rad; an extension of (15)-(16)): where
+  the tip is within contact_zone_m below the anchor and inside the lateral gate, its velocity
+  v^G = v + R (w x r_tip) stays within alpha_c of the vertical and does not point down:
+  g_z(p^G_z) g_rho(rho) (|v^G_xy|^2 - tan^2(alpha_c) v^G_z^2) <= eps_v2 and g_z g_rho (-v^G_z) <= eps_v,
+  with the gates of (12) (g_z: tau = p^G_z, tau_gate = p_anch,z - contact_zone_m; g_rho as J_cone's).
+  The gates make it a path constraint on every node (one stage function) that only bites near the
+  anchor; the small eps keep it feasible where the gates are not exactly 0. The envelope measured by
+  `sparo-mission envelope` gives alpha_c for the gripper, target and mass.
 """
 from __future__ import annotations
 
@@ -94,6 +102,9 @@ class OcpOptions:
     eps_plus_m: float = 1e-3
     w_dot_max_rad_s2: float = 30.0     # numerical safeguards on the controls (box bounds)
     f_dot_max_n_s: float = 200.0
+    contact_zone_m: float = 0.15       # contact-angle constraint: tip this far below the anchor and up
+    contact_eps_v2_m2_s2: float = 2e-4
+    contact_eps_v_m_s: float = 1e-3
 
 
 def gate(tau, tau_gate, kappa):
@@ -226,6 +237,15 @@ class PerchingOcp:
                 r_keep = obs[OBSTACLE_PARAMS * j + 3]
                 for point in (x[P], tip):
                     rows.add(ca.sqrt(ca.sumsqr(point - c) + 1e-6) - r_keep, 0.0, inf, f"obstacle {j} (9)")
+            # contact angle near the anchor (extension of (15)-(16), see module doc)
+            if settings.max_contact_angle_rad is not None:
+                v_tip = x[V] + ca.mtimes(model.rotation_matrix(x[Q]), ca.cross(x[W], ca.DM(list(r_tip))))
+                near = (gate(tip[2], p_anch[2] - opt.contact_zone_m, kappa)
+                        * gate(-rho_m(tip), -settings.rho_gate_m, kappa))
+                tan2 = math.tan(settings.max_contact_angle_rad) ** 2
+                rows.add(ca.vertcat(near * (v_tip[0] ** 2 + v_tip[1] ** 2 - tan2 * v_tip[2] ** 2),
+                                    near * (-v_tip[2])),
+                         -inf, [opt.contact_eps_v2_m2_s2, opt.contact_eps_v_m_s], "contact angle")
 
         def gap(rows):
             # dynamics (6): multiple-shooting gap, T constant

@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--diameters", metavar="M,M", help="override the diameters of the map/square blocks [m]")
     p.add_argument("--angles", metavar="DEG,DEG", help="override the angles of the map/square blocks [deg]")
     p.add_argument("--speeds", metavar="M_S,M_S", help="override the speeds of the speed block [m/s]")
+    p.add_argument("--speed-range", metavar="LO,HI", help="contact speeds of the map/square blocks [m/s] (default 0.2,0.6)")
+    p.add_argument("--offset-max", type=float, metavar="M",
+                   help="lateral offsets of the map/square blocks within +-M [m] (default 0.02: tracking error)")
     p.add_argument("--workers", type=int, metavar="N", help="local processes (default: this machine's cores)")
     p.add_argument("--cluster", metavar="ADDRESS", help="run on a Dask distributed scheduler (tcp://host:8786)")
     p.add_argument("--chunk", type=int, default=8, metavar="N", help=argparse.SUPPRESS)
@@ -92,6 +95,15 @@ def build_spec(args, mission_doc: dict | None) -> scenario.SweepSpec:
             if any(not 0.0 <= a <= 90.0 for a in angs):
                 raise ValueError("--angles: each angle must be within 0-90 deg")
             b = replace(b, angles_deg=angs)
+        if args.speed_range and b.name in ("map", "square"):
+            rng = _floats(args.speed_range, "--speed-range")
+            if len(rng) != 2 or not 0.01 <= rng[0] <= rng[1] <= 5.0:
+                raise ValueError("--speed-range: expected LO,HI within 0.01-5 m/s, LO <= HI")
+            b = replace(b, speed_range_m_s=rng)
+        if args.offset_max is not None and b.name in ("map", "square"):
+            if not 0.0 <= args.offset_max <= 0.2 or not math.isfinite(args.offset_max):
+                raise ValueError("--offset-max: must be within 0-0.2 m")
+            b = replace(b, offset_max_m=float(args.offset_max))
         if args.speeds and b.name == "speed":
             sp = _floats(args.speeds, "--speeds")
             if any(not 0.01 <= v <= 5.0 for v in sp):

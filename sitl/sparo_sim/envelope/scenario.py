@@ -1,9 +1,10 @@
 """What a sweep flies: blocks of perches over a grid, with seeded random speed, offset and heading.
 
 A block is the product ``sections x masses x diameters x angles (x speeds) x reps``; where a block has
-no speed list, each perch draws its speed uniformly from ``speed_range_m_s``. Every perch draws its
-lateral offset uniformly from ``[-offset_max_m, +offset_max_m]`` (the tracking error of a real
-approach) and its heading from [0, 90) deg (quad-X symmetry). Perch ``i`` of a sweep with seed ``S``
+no speed list, each perch draws its speed from ``speed_range_m_s``. Every perch draws its lateral
+offset from ``[-offset_max_m, +offset_max_m]`` (the tracking error of a real approach; +-2 cm by
+default) - the reps of a cell as a Latin hypercube over speed and offset - and its heading from
+[0, 90) deg (quad-X symmetry). Perch ``i`` of a sweep with seed ``S``
 has the seed ``derive_seed(S, i)`` and everything random about it comes from that seed, so a perch
 is the same wherever it runs (process pool or cluster) and a sweep is reproducible from (spec, S).
 
@@ -96,19 +97,32 @@ def derive_seed(sweep_seed: int, index: int) -> int:
 
 
 def scenarios(spec: SweepSpec) -> list[Scenario]:
-    """Every perch of the sweep, in a fixed order (index = position)."""
+    """Every perch of the sweep, in a fixed order (index = position).
+
+    Within a grid cell the ``reps`` perches are a Latin hypercube over (speed, offset): each perch
+    takes its own stratum of the speed range and of the offset range (strata paired by a seeded
+    shuffle), jittered within it - so a cell's few perches cover both ranges instead of clustering."""
     out: list[Scenario] = []
+    cell = 0
     for b in spec.blocks:
         speeds = b.speeds_m_s or (None,)
-        for section, mass, dia, ang, speed, _rep in itertools.product(
-                b.sections, b.masses_kg, b.diameters_m, b.angles_deg, speeds, range(b.reps)):
-            i = len(out)
-            seed = derive_seed(spec.seed, i)
-            rng = random.Random(seed)
-            v = speed if speed is not None else rng.uniform(*b.speed_range_m_s)
-            off = rng.uniform(-b.offset_max_m, b.offset_max_m)
-            yaw = rng.uniform(0.0, 90.0)
-            out.append(Scenario(index=i, seed=seed, diameter_m=float(dia), section=section, angle_deg=float(ang),
-                                mass_kg=float(mass), speed_m_s=round(v, 4), offset_m=round(off, 5),
-                                yaw_deg=round(yaw, 2), block=b.name))
+        for section, mass, dia, ang, speed in itertools.product(
+                b.sections, b.masses_kg, b.diameters_m, b.angles_deg, speeds):
+            cell_rng = random.Random(f"sparo-envelope-cell:{int(spec.seed)}:{cell}")
+            cell += 1
+            speed_strata = list(range(b.reps))
+            offset_strata = list(range(b.reps))
+            cell_rng.shuffle(speed_strata)
+            cell_rng.shuffle(offset_strata)
+            for rep in range(b.reps):
+                i = len(out)
+                seed = derive_seed(spec.seed, i)
+                rng = random.Random(seed)
+                lo, hi = b.speed_range_m_s
+                v = speed if speed is not None else lo + (hi - lo) * (speed_strata[rep] + rng.random()) / b.reps
+                off = b.offset_max_m * (-1.0 + 2.0 * (offset_strata[rep] + rng.random()) / b.reps)
+                yaw = rng.uniform(0.0, 90.0)
+                out.append(Scenario(index=i, seed=seed, diameter_m=float(dia), section=section,
+                                    angle_deg=float(ang), mass_kg=float(mass), speed_m_s=round(v, 4),
+                                    offset_m=round(off, 5), yaw_deg=round(yaw, 2), block=b.name))
     return out
