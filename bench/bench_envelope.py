@@ -65,7 +65,7 @@ def main() -> int:
     cpu = sum(r.get("cpu_s", 0.0) for r in runs)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     result = {
-        "command": " ".join(cmd),
+        "command": " ".join(["sparo-mission", *cmd[1:]]),
         "perches": n,
         "perched": env["counts"]["successes"],
         "wall_s_command": round(wall, 2),

@@ -490,7 +490,7 @@ def envelope_lines(env: dict) -> list[str]:
         for mk, m in sorted(by_mass.items(), key=lambda kv: float(kv[0])):
             ranges = " and ".join(f"{lo * 100:g}-{hi * 100:g} cm" for lo, hi in m.get("ranges_m", [])) or "none"
             cables = [a for d, a in zip(m["diameters_m"], m["max_angle_deg"]) if d <= 0.02 + 1e-9]
-            cable = (f"; thin cables up to {min(cables):g} deg" if cables and None not in cables else "")
+            cable = (f"; up to {min(cables):g} deg from the vertical on <= 2 cm" if cables and None not in cables else "")
             out.append(f"envelope: {section} {mk} kg: perches from below on {ranges}{cable}")
     for mk, sp in sorted(env.get("speed", {}).items(), key=lambda kv: float(kv[0])):
         parts = [f"{a:g} deg {lo:g}-{hi:g} m/s" if lo is not None else f"{a:g} deg none"

@@ -71,8 +71,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     problems = check(mission, env)   # no trajectory: diameter and mass only (plan checks the approach)
     _envelope_verdict(problems, args.strict)
     targets = ", ".join(t.name for t in mission.targets)
-    inside = "inside the measured envelope (diameter, mass)" if not problems else \
-        f"{len(problems)} envelope warning(s)"
+    inside = ("inside the measured envelope (diameter, mass; `plan` also checks the approach at contact)"
+              if not problems else f"{len(problems)} envelope warning(s)")
     print(f"{mission.source}: ok - mission {mission.name!r}, {len(mission.targets)} target(s) ({targets}), "
           f"{len(mission.obstacles)} obstacle(s); {inside}")
     return ExitCode.OK

@@ -51,7 +51,8 @@ Holding capacity vs diameter (paper IV-A, Figs. 8-9): up to 6 kg was held with t
 is taken as too much, so the capacity is placed at 6.5 kg of hanging mass. Near 6.5 cm diameter the
 claws' tips fail to interlock: there the capacity dips to 1.5 kg over a parabolic notch of half-width
 1.5 cm (5.0-8.0 cm), so the 2.3 kg vehicle slips off targets of about 5.9-7.1 cm and a 1 kg payload
-(3.3 kg) of 5.6-7.4 cm. Above 15 cm closure is not triggered at all.
+(3.3 kg) of 5.6-7.4 cm. Above 15 cm closure is not triggered at all. A square target is judged by its
+outer diameter, as Fig. 8b maps square targets.
 """
 
 from __future__ import annotations

@@ -15,9 +15,9 @@ and ArduPilot's JSON SITL backend (PWM -> :func:`sparo_sim.motors.pwm_to_thrust_
 Perching: once the claws are closed the palm centre (on the body z axis, one target radius - a
 square's half side - above the tip) is held (stiff spring-damper) on the target's axis: a target
 caught off-centre is pulled into the palm, the vehicle can swing around the target but not pivot
-along it, and the claw holder sits on a free bearing about body z, so the attachment transmits force but no yaw torque - yaw couples
-only through the gripper's winding cable (:mod:`sparo_sim.gripper`). A perched vehicle with idle motors
-hangs vertically below its cable or branch. After the snap the claws release the target (no point
+along it, and the claw holder sits on a free bearing about body z, so the attachment transmits
+force but no yaw torque - yaw couples only through the gripper's winding cable
+(:mod:`sparo_sim.gripper`). A perched vehicle with idle motors hangs vertically below its cable or branch. After the snap the claws release the target (no point
 constraint), but while the open claws still straddle it (the gripper's ``holder_held``) the target lies
 between them: the tip cannot slide across the target by more than ``capture_half_width_m``, so a vehicle
 pressing its open gripper up against a round branch stays in place and can unwind (before, only the

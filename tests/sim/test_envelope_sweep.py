@@ -93,10 +93,15 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args, message):
 
 
 def test_the_same_sweep_on_a_dask_cluster_gives_the_same_perches(tmp_path):
+    # through the application's command (which starts `sparo-sim envelope --cluster ...` as a process)
+    # against a local cluster of two worker processes; then the same sweep in the local pool
     distributed = pytest.importorskip("distributed")
+    from sparo_mission import cli as mission_cli
+
     with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as lc:
-        assert cli.main(["envelope", "--out", str(tmp_path / "c"), "--seed", "13", "--cluster", lc.scheduler_address,
-                         "--no-progress", "--no-plot", *TINY]) == 0
+        assert mission_cli.main(["envelope", "--out", str(tmp_path / "c"), "--seed", "13",
+                                 "--cluster", lc.scheduler_address, "--no-progress", "--no-plot",
+                                 *[a for a in TINY if a != "--no-capacity"]]) == 0
     assert cli.main(["envelope", "--out", str(tmp_path / "l"), "--seed", "13", "--workers", "2", "--no-progress",
                      "--no-plot", *TINY]) == 0
     strip = lambda p: [{k: v for k, v in r.items() if k != "cpu_s"}  # noqa: E731

@@ -16,7 +16,8 @@ reference stops - as the mission's perch phase keeps pushing past the anchor. Th
 
     closed    -> contact_hold_s more of pushing (the mission's stall detection), then the *confirm*:
                  zero body rates, thrust ramped from hover to confirm_fraction of hover;
-                 then the *dwell*: ramp to dwell_fraction of hover and hang for hold_s
+                 then the *dwell*: ramp to dwell_fraction of hover (default 0: the whole weight on
+                 the claws - the mission itself keeps 25 %) and hang for hold_s
     no closure by the end of the reference + contact_timeout_s -> failed (why: the gripper's reason)
 
 Success: still attached at the end (not slipped, nothing else of the vehicle struck the target).
@@ -79,7 +80,8 @@ class PerchConfig:
     confirm_fraction: float = 0.3      # perch.confirm_thrust_fraction (of hover)
     confirm_ramp_s: float = 0.75       # perch.confirm_duration_s / 2
     confirm_s: float = 1.5             # perch.confirm_duration_s
-    dwell_fraction: float = 0.25       # the mission's perched thrust (above the land detector)
+    dwell_fraction: float = 0.0        # motors idle: the claws carry the whole suspended weight (the
+                                       # mission's dwell keeps 25 % of hover; this is the worst case)
     dwell_ramp_s: float = 0.5
     hold_s: float = 1.5                # hang this long at dwell thrust: slip shows here
     tip_offset_flu_m: tuple[float, float, float] = (0.0, 0.0, 0.18)  # gripper.tip_offset_m

@@ -223,8 +223,9 @@ def plot(env: dict, runs: list[dict], path: str | Path) -> None:
         cap = env.get("capacity") or {}
         if cap and k < ncols:
             ax = row[k]
-            for section, c in cap.items():
-                ax.plot([d * 100 for d in c["diameters_m"]], c["max_hanging_kg"], "o-", ms=3, label=f"sim, {section}")
+            for (section, c), style in zip(cap.items(), ("o-", "s--", "^:")):
+                ax.plot([d * 100 for d in c["diameters_m"]], c["max_hanging_kg"], style, ms=4, mfc="none",
+                        label=f"sim, {section}" + (" (outer diameter)" if section == "square" else ""))
             ax.axhline(PAPER["max_payload_kg"], color="b", ls="--", lw=1, label="paper: 6 kg held")
             ax.axvline(PAPER["weak_interlock_diameter_m"] * 100, color="b", ls=":", lw=1)
             for mk in masses:
