@@ -126,8 +126,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def _flight_mission(args: argparse.Namespace) -> Mission:
+    """The mission to fly; `planner.max_contact_angle_deg: envelope` resolved from the envelope."""
     mission = _load_mission(args.mission)
+    if mission.planner.max_contact_angle_from_envelope:
+        mission = _with_envelope_angle(mission, _envelope(args))
+    return mission
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    mission = _flight_mission(args)
     from sparo_mission import app
 
     return asyncio.run(app.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
@@ -152,7 +160,7 @@ def dry_run_options(args: argparse.Namespace) -> dict:
 
 def cmd_dry_run(args: argparse.Namespace) -> int:
     opts = dry_run_options(args)        # argument errors first: nothing is started
-    mission = _load_mission(args.mission)
+    mission = _flight_mission(args)
     from sparo_mission import app
 
     return asyncio.run(app.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
@@ -243,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--configure-params", action="store_true",
                    help="set the vehicle's parameters that differ from what sparo-mission requires "
                         "(default: a difference fails preflight, exit 3, naming each parameter)")
+    p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim), "
@@ -257,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the start script (default: sitl/run_arducopter_json.sh of the source tree)")
     p.add_argument("--speedup", type=float, metavar="K",
                    help="ArduCopter SITL's --speedup (its estimator needs ~40 s of simulated time)")
+    p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     p.set_defaults(func=cmd_dry_run)
 
     p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")

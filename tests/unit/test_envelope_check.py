@@ -171,3 +171,24 @@ def test_the_packaged_envelope_was_measured_and_holds_the_default_missions(capsy
     for d in (0.065,):
         lines = check(from_dict({**BASE, "targets": [{**BASE["targets"][0], "diameter_m": d}]}), env)
         assert lines and lines[0].startswith(f"targets[0].diameter_m: {d:g} m (round) is outside the measured envelope")
+
+
+def test_run_flies_with_the_envelope_angle_resolved(tmp_path, env_file, monkeypatch):
+    from sparo_mission import app
+
+    seen = []
+
+    async def fake_run_mission(mission, url, log_dir, **kw):
+        seen.append(mission)
+        return 0
+
+    monkeypatch.setattr(app, "run_mission", fake_run_mission)
+    path = mission(tmp_path, 0.02, max_contact_angle_deg="envelope")
+    assert main(["run", str(path), "--connect", "udpin://127.0.0.1:1", "--log-dir", str(tmp_path / "log"),
+                 "--envelope", str(env_file)]) == 0
+    assert seen[0].planner.max_contact_angle_rad == pytest.approx(math.radians(60.0))
+    # and a fixed angle stays as written
+    seen.clear()
+    assert main(["run", str(mission(tmp_path, 0.02, max_contact_angle_deg=12)), "--connect", "udpin://127.0.0.1:1",
+                 "--log-dir", str(tmp_path / "log2")]) == 0
+    assert seen[0].planner.max_contact_angle_rad == pytest.approx(math.radians(12.0))
