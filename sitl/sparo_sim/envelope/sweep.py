@@ -93,7 +93,7 @@ def _run_dask(address: str, parts, cfg, total: int, progress: Progress | None) -
         raise RuntimeError("--cluster needs Dask distributed: pip install 'sparo-mission[cluster]'") from exc
     results: list[dict] = []
     done = 0
-    with Client(address, timeout="30s") as client:
+    with Client(address, timeout="15s") as client:
         # pure=False: every chunk runs, even if two were equal; keys stay unique per sweep
         futures = client.map(run_chunk, parts, config=cfg, pure=False)
         for fut in dask_completed(futures):
