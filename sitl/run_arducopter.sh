@@ -63,7 +63,7 @@ params="$here/params/sparo-arducopter.parm"
 (( legacy )) && params="$here/params/sparo-arducopter-legacy.parm"
 # only the last --defaults option counts, so one comma list; later files override earlier ones
 defaults="$(copter_defaults "$ap_dir" "$model"),$params,$here/params/sitl-quad.parm"
-rundir="$here/run/instance-$instance"
+rundir="${SPARO_SITL_RUN_DIR:-$here/run}/instance-$instance"
 
 if [[ "$transport" == tcp ]]; then
   port=$((5760 + 10 * instance))

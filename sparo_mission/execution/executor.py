@@ -22,15 +22,16 @@ from functools import partial
 from typing import Any, Callable
 
 from sparo_mission.execution import machine as table
-from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.execution.streamer import SetpointStreamer
+from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.frames import point_body_to_world
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.phases import (
     approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
 )
-from sparo_mission.phases.base import MissionData, PhaseResult, Source
+from sparo_mission.phases.base import MissionData, PhaseResult, Source, level_quat, perched_thrust_for
 from sparo_mission.tasks import cancel_and_wait
-from sparo_mission.types import ExitCode, RateThrustTarget, Setpoint, Vec3, VehicleState
+from sparo_mission.types import ExitCode, PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
 
 _log = logging.getLogger(__name__)
 
@@ -175,6 +176,10 @@ class _Ctx:
         sp = self._ex.streamer.last_setpoint
         return sp.thrust_n if isinstance(sp, RateThrustTarget) else None
 
+    def stream_held_since(self, t_s: float) -> bool:
+        wd = self._ex.watchdog
+        return wd.late or wd.last_resumed_s > t_s
+
     def stream(self, source: Source) -> None:
         if self.alive:
             self._ex.stream(source)
@@ -225,6 +230,8 @@ class Executor:
         self.last_abort: dict[str, Any] | None = None
         self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log)
         self.watchdog = Watchdog(self.streamer, port, setpoint_timeout_s=mission.safety.setpoint_timeout_s,
+                                 stall_limit_s=mission.safety.stream_stall_limit_s,
+                                 hold_setpoint=self._hold_setpoint, attached=self.attached,
                                  on_fire=self._on_watchdog, log=log, use_thread=watchdog_thread)
         self.model = MissionModel(self)
         self.machine = table.build(self.model, on_exception=self._on_machine_error)
@@ -237,7 +244,6 @@ class Executor:
         self._task: asyncio.Task | None = None
         self._ctx: _Ctx | None = None
         self._expected: frozenset[str] | None = None   # None: not watching (on the ground)
-        self._transitional: frozenset[str] = frozenset()
         self._pilot_has_control = False
         self._once: set[str] = set()
         self._connected = False
@@ -313,6 +319,22 @@ class Executor:
             "p_m": [round(x, 3) for x in st.p_m], "battery_pct": None if math.isnan(st.battery_pct) else st.battery_pct,
         }
 
+    def attached(self) -> bool:
+        """The vehicle hangs from (or may be held by) its target: contact seen, or a perched state."""
+        return self.data.attached or self.model.state in table.ATTACHED_STATES
+
+    def _hold_setpoint(self) -> Setpoint:
+        """What the stream watchdog sends while our stream is late (from its thread too: reads
+        only the latest state). Free: hold where the vehicle is. Attached: level at its heading
+        with the thrust it has - a position target would make the position controller fight the
+        claws (a pendulum about the target)."""
+        st = self.port.state
+        if self.attached():
+            sp = self.streamer.last_setpoint
+            thrust = sp.thrust_n if isinstance(sp, RateThrustTarget) else perched_thrust_for(self.mission)
+            return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=thrust, q=level_quat(st.yaw_rad))
+        return PositionTarget(p_m=tuple(st.p_m), yaw_rad=st.yaw_rad)
+
     def tip_at_anchor(self, margin_m: float = 0.1) -> bool:
         st = self.port.state
         tip = point_body_to_world(st.p_m, st.q, self.mission.gripper.tip_offset_m)
@@ -325,11 +347,9 @@ class Executor:
         self.streamer.set_source(source)
 
     def expect_modes(self, *modes: str) -> None:
-        cur = self.port.state.mode
-        self._transitional = frozenset({cur}) | (self._expected or frozenset())
+        # The modes the running phase asks for; the first call (arming) starts the in-flight
+        # monitors. Who changed a mode is the port's bookkeeping (VehicleState.mode_external).
         self._expected = frozenset(modes)
-        if self.watchdog.reason is not None:
-            self._expected |= {"BRAKE"}
 
     async def plan(self, p_m, v_m_s, yaw_rad, anchor_m):
         return await self.planner.solve(p_m, v_m_s, yaw_rad, anchor_m)
@@ -466,9 +486,8 @@ class Executor:
             self._queue.put_nowait(_Item(None, trigger, kwargs))
 
     def _on_watchdog(self, reason: str) -> None:
-        # The watchdog has halted the streamer and is commanding BRAKE: that mode is ours now.
-        if self._expected is not None:
-            self._expected |= {"BRAKE"}
+        # Free flight: the watchdog has halted the streamer and commanded BRAKE (the link knows it
+        # is ours). Attached: it keeps the perched hold going. Either way the mission ends here.
         self._post_once("watchdog", "abort", reason=f"setpoint watchdog: {reason}", outcome="failed")
 
     async def _log_telemetry(self) -> None:
@@ -488,15 +507,11 @@ class Executor:
             st = self.port.state
             if exp is None or not st.link_ok or st.mode in ("", "UNKNOWN"):
                 continue
-            # The link also tells us when a mode change was not commanded by us (MavsdkLink);
-            # otherwise judge by the modes the phases said they asked for.
-            external = bool(getattr(st, "mode_external", False))
-            if not external:
-                if st.mode in exp:
-                    self._transitional = frozenset()
-                    continue
-                if st.mode in self._transitional:
-                    continue
+            # The port knows what it commanded (its mode bookkeeping): a change it did not command
+            # is the pilot, a GCS or an autopilot failsafe. Our own BRAKE (the watchdog's, from
+            # its thread) or LAND is never taken for a pilot, whatever the phases expected.
+            if not st.mode_external:
+                continue
             self._pilot_has_control = True
             self.streamer.clear_source()
             self._expected = None

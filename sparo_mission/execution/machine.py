@@ -78,6 +78,9 @@ PHASE_OF_STATE: dict[str, tuple[str, str | None]] = {
 
 FINAL_STATE = "done"
 
+# States in which the vehicle hangs from (or presses against) its target: never a position target,
+# never BRAKE or LAND from our side (the stream watchdog holds these at their thrust, level).
+ATTACHED_STATES = frozenset({"dwell", "release.yaw_open", "release.unwind", "stay", "abort.stay"})
 # States before takeoff: nothing has flown yet.
 GROUND_STATES = frozenset({"idle", "preflight"})
 

@@ -1,4 +1,4 @@
-"""100 Hz setpoint streaming and the watchdog that stops the vehicle when streaming stops.
+"""100 Hz setpoint streaming (the watchdog that supervises it is watchdog.py).
 
 `SetpointStreamer` sends one setpoint per tick on an absolute schedule (tick k is due at
 start + k * period, so sleep errors never accumulate). When it wakes up late by one period or
@@ -6,13 +6,6 @@ more, it skips the missed ticks instead of sending a burst of stale setpoints, a
 Each tick asks the current *source* (a callable `t_s -> Setpoint`, set by the running phase and
 replaceable at any time) for the setpoint of that tick's grid time and hands it to `port.send`,
 which sends it exactly once: nothing else keeps the vehicle going.
-
-`Watchdog` is independent of the streamer: an asyncio task *and* a thread. If the newest setpoint
-is older than `setpoint_timeout_s`, or the event loop lags, it puts the vehicle into BRAKE and
-signals the executor to abort (`fired` event + `on_fire` callback). The thread exists because a
-frozen event loop cannot run an asyncio watchdog: it commands BRAKE through the port's
-synchronous `hold_now()` path, which needs no event loop. Neither can help if a C extension holds
-the GIL for long (CasADi does), which is why planning runs in another process.
 """
 from __future__ import annotations
 
@@ -20,7 +13,6 @@ import asyncio
 import collections
 import logging
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -198,180 +190,3 @@ class SetpointStreamer:
             max_gap_s=periods[-1] if periods else math.nan,
             last_sent_s=self.last_sent_s,
         )
-
-
-class Watchdog:
-    """Holds the vehicle (BRAKE) and signals abort when setpoints go stale or the loop lags.
-
-    Supervises only while `streamer.streaming` (a source is set): phases where the autopilot
-    flies on its own (NAV_TAKEOFF, LAND) clear the source and are not supervised.
-    Fires once; `fired` (asyncio.Event) is set on the loop, `reason` says why, `reaction_s` is
-    the age of the newest setpoint when it fired.
-    """
-
-    def __init__(
-        self,
-        streamer: SetpointStreamer,
-        port: Any,
-        *,
-        setpoint_timeout_s: float = 0.2,
-        max_loop_lag_s: float | None = None,
-        check_period_s: float = 0.02,
-        hold_sync: Callable[[], None] | None = None,
-        on_fire: Callable[[str], None] | None = None,
-        log: Any | None = None,
-        use_thread: bool = True,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self._streamer = streamer
-        self._port = port
-        self.setpoint_timeout_s = setpoint_timeout_s
-        self.max_loop_lag_s = setpoint_timeout_s if max_loop_lag_s is None else max_loop_lag_s
-        self._check_period_s = check_period_s
-        # The synchronous BRAKE path for the thread; built before flight, usable without the loop.
-        self._hold_sync = hold_sync if hold_sync is not None else getattr(port, "hold_now", None)
-        self._on_fire = on_fire
-        self._log = log
-        self._use_thread = use_thread
-        self._clock = clock
-        self.fired = asyncio.Event()
-        self.reason: str | None = None
-        self.fired_at_s = math.nan
-        self.reaction_s = math.nan
-        self.hold_error: BaseException | None = None
-        self._fire_lock = threading.Lock()
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._task: asyncio.Task[None] | None = None
-        self._thread: threading.Thread | None = None
-        self._thread_stop = threading.Event()
-        self._loop_beat_s = math.nan          # last time the asyncio task ran (read by the thread)
-        self._supervising_since_s = math.nan  # when streaming started (a fresh start is not stale)
-        self._hold_tasks: set[asyncio.Task[None]] = set()  # loop-side holds, cancelled by stop()
-
-    # -- lifecycle --------------------------------------------------------------------------------
-
-    def start(self) -> None:
-        """Start the asyncio task and the thread. Call from inside the running loop."""
-        self._loop = asyncio.get_running_loop()
-        self._loop_beat_s = self._clock()
-        if self._task is None or self._task.done():
-            self._task = self._loop.create_task(self._run(), name="setpoint-watchdog")
-        if self._use_thread and (self._thread is None or not self._thread.is_alive()):
-            self._thread_stop.clear()
-            self._thread = threading.Thread(target=self._thread_run, name="setpoint-watchdog", daemon=True)
-            self._thread.start()
-
-    async def stop(self) -> None:
-        """Stop supervising. A hold still in flight is cancelled: whoever stops the watchdog has
-        taken over the vehicle (e.g. commanded LAND), and a late BRAKE must not override that."""
-        self._thread_stop.set()
-        await cancel_and_wait(*self._hold_tasks)  # _hold_from_loop handles its own errors
-        self._hold_tasks.clear()
-        task, self._task = self._task, None
-        await cancel_and_wait(task)
-        if self._thread is not None:
-            await asyncio.get_running_loop().run_in_executor(None, self._thread.join, 2.0)
-            self._thread = None
-
-    # -- checks -----------------------------------------------------------------------------------
-
-    def _stale_reason(self, now_s: float) -> str | None:
-        if not self._streamer.streaming:
-            self._supervising_since_s = math.nan
-            return None
-        if math.isnan(self._supervising_since_s):
-            self._supervising_since_s = now_s
-        last_s = self._streamer.last_sent_s
-        newest_s = self._supervising_since_s if math.isnan(last_s) else max(last_s, self._supervising_since_s)
-        age_s = now_s - newest_s
-        if age_s > self.setpoint_timeout_s:
-            return f"newest setpoint is {age_s:.3f} s old (limit {self.setpoint_timeout_s:.3f} s)"
-        return None
-
-    async def _run(self) -> None:
-        expected_s = self._clock() + self._check_period_s
-        while True:
-            await asyncio.sleep(max(0.0, expected_s - self._clock()))
-            now_s = self._clock()
-            self._loop_beat_s = now_s
-            lag_s = now_s - expected_s
-            expected_s = now_s + self._check_period_s
-            if self.reason is not None:
-                continue
-            reason = self._stale_reason(now_s)
-            if reason is None and lag_s > self.max_loop_lag_s and self._streamer.streaming:
-                reason = f"event loop lagged {lag_s:.3f} s"
-            if reason is not None:
-                if self._claim(reason, now_s, "loop"):
-                    await self._hold_from_loop()
-
-    def _thread_run(self) -> None:
-        while not self._thread_stop.wait(self._check_period_s):
-            if self.reason is not None:
-                continue
-            now_s = self._clock()
-            reason = self._stale_reason(now_s)
-            beat_age_s = now_s - self._loop_beat_s
-            if reason is None and beat_age_s > self.max_loop_lag_s and self._streamer.streaming:
-                reason = f"event loop frozen for {beat_age_s:.3f} s"
-            if reason is None:
-                continue
-            if not self._claim(reason, now_s, "thread"):
-                continue
-            if self._hold_sync is not None:
-                try:
-                    self._hold_sync()
-                except Exception as exc:  # keep going: the loop side retries through port.hold()
-                    self.hold_error = exc
-                    _log.error("watchdog thread: synchronous hold failed: %s", exc)
-            loop = self._loop
-            if loop is not None and not loop.is_closed():
-                try:
-                    # Runs once the loop is alive again: confirm BRAKE with an ACKed command.
-                    loop.call_soon_threadsafe(self._spawn_hold_from_loop)
-                except RuntimeError:
-                    pass
-
-    # -- firing -----------------------------------------------------------------------------------
-
-    def _claim(self, reason: str, now_s: float, where: str) -> bool:
-        """First detector to get here fires; the other one does nothing."""
-        with self._fire_lock:
-            if self.reason is not None:
-                return False
-            self.reason = reason
-            self.fired_at_s = now_s
-            last_s = self._streamer.last_sent_s
-            self.reaction_s = now_s - last_s if not math.isnan(last_s) else math.nan
-        self._streamer.halt(f"watchdog: {reason}")
-        _log.error("watchdog (%s): %s -> BRAKE, abort", where, reason)
-        if self._log is not None:
-            self._log.event("watchdog", reason=reason, detector=where, setpoint_age_s=self.reaction_s)
-        return True
-
-    def _spawn_hold_from_loop(self) -> None:
-        if self._thread_stop.is_set():
-            return  # stopped meanwhile: someone else has the vehicle
-        task = asyncio.get_running_loop().create_task(self._hold_from_loop(), name="watchdog-hold")
-        self._hold_tasks.add(task)
-        task.add_done_callback(self._hold_tasks.discard)
-
-    async def _hold_from_loop(self) -> None:
-        self.fired.set()
-        if self._on_fire is not None:
-            try:
-                self._on_fire(self.reason or "watchdog")
-            except Exception as exc:
-                _log.error("watchdog on_fire callback failed: %s", exc)
-        try:
-            await self._port.hold()
-        except Exception as exc:
-            self.hold_error = exc
-            _log.error("watchdog: hold() failed: %s", exc)
-            # Retry only while the vehicle still follows setpoints (GUIDED): if the mode changed
-            # meanwhile (pilot, LAND commanded, a failsafe), a second BRAKE would fight it.
-            if self._hold_sync is not None and getattr(self._port.state, "mode", "GUIDED") == "GUIDED":
-                try:
-                    self._hold_sync()
-                except Exception as exc2:
-                    _log.error("watchdog: synchronous hold failed too: %s", exc2)

@@ -16,7 +16,15 @@ MIN_BODY_HEIGHT_AT_CONTACT_M = 0.3
 
 
 def check_rules(m: Mission) -> list[str]:
-    return [*_vehicle(m), *_planner(m), *_geometry(m)]
+    return [*_vehicle(m), *_planner(m), *_geometry(m), *_safety(m)]
+
+
+def _safety(m: Mission) -> list[str]:
+    s = m.safety
+    if s.stream_stall_limit_s <= s.setpoint_timeout_s:
+        return [f"safety.stream_stall_limit_s: {s.stream_stall_limit_s:g} s must be above "
+                f"safety.setpoint_timeout_s ({s.setpoint_timeout_s:g} s): late setpoints are held first"]
+    return []
 
 
 def _vehicle(m: Mission) -> list[str]:

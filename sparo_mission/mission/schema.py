@@ -72,6 +72,7 @@ PLANNER = _object({
     "nominal_speed_m_s": _positive(10.0),
     "max_iterations": {"type": "integer", "minimum": 10, "maximum": 100000},
     "solver": {"enum": ["ipopt", "fatrop"]},
+    "max_contact_angle_deg": {"oneOf": [_number(0.0, 90.0, exclusive_min=True), {"const": "envelope"}]},
 })
 
 PERCH = _object({
@@ -98,6 +99,7 @@ RELEASE = _object({
 
 SAFETY = _object({
     "setpoint_timeout_s": _number(0.05, 2.0),
+    "stream_stall_limit_s": _number(0.2, 10.0),
     "abort_in_flight": {"enum": ["land", "rtl"]},
     "abort_perched": {"enum": ["stay", "release"]},
     "abort_opening": {"enum": ["finish", "hold"]},
@@ -113,6 +115,7 @@ TARGET = _object({
     "diameter_m": _positive(2.0),
     "axis_deg": _number(-360.0, 360.0),
     "dwell_s": _number(0.0, 86400.0),
+    "section": {"enum": ["round", "square"]},
 }, required=("name", "anchor_m", "diameter_m"))
 
 OBSTACLE = _object({

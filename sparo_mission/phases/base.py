@@ -74,6 +74,8 @@ class PhaseContext(Protocol):
     @property
     def last_thrust_n(self) -> float | None: ...    # thrust of the last rate/thrust setpoint sent
 
+    def stream_held_since(self, t_s: float) -> bool: ...  # our stream was late (watchdog held) after t_s
+
     def stream(self, source: Source) -> None: ...   # replace what the streamer sends
     def stop_stream(self) -> None: ...              # send nothing more (pilot override, link lost)
     def expect_modes(self, *modes: str) -> None: ...  # flight modes we asked for (override watch)
@@ -151,8 +153,12 @@ def press_thrust_n(ctx: PhaseContext) -> float:
 
 def perched_thrust_n(ctx: PhaseContext) -> float:
     """Thrust while hanging perched: dwell_thrust_fraction of hover, but above the land detector."""
-    f = max(ctx.mission.perch.dwell_thrust_fraction, PERCHED_MIN_THRUST_FRACTION)
-    return f * ctx.mission.vehicle.hover_thrust_n
+    return perched_thrust_for(ctx.mission)
+
+
+def perched_thrust_for(mission: Mission) -> float:
+    f = max(mission.perch.dwell_thrust_fraction, PERCHED_MIN_THRUST_FRACTION)
+    return f * mission.vehicle.hover_thrust_n
 
 
 def hold_position(p_m: Vec3, yaw_rad: float) -> Source:

@@ -45,6 +45,12 @@ class StallDetector:
         self.moved = False
         self.stall_since: float | None = None
 
+    def reset(self) -> None:
+        """Forget the window (the yaw must move again before a stall counts)."""
+        self.samples.clear()
+        self.stall_since = None
+        self.moved = False
+
     def update(self, t_s: float, yaw_rad: float) -> float | None:
         """Returns the stall onset time once the stall has lasted t_d, else None."""
         self.samples.append((t_s, yaw_rad))
@@ -92,6 +98,11 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         yaw = unwrap.update(ctx.state.yaw_rad)
         wound = abs(yaw - yaw0)
         onset = detector.update(t, yaw)
+        if onset is not None and ctx.stream_held_since(t_start + onset):
+            # the watchdog held the yaw while our stream was late: that stop is not the gripper's
+            ctx.event("stall_ignored", target=target.name, reason="stream late during the stall window")
+            detector.reset()
+            continue
         if onset is not None and abs(wound - r.expected_yaw_rad) > r.yaw_tolerance_rad:
             stop_yawing()
             why = (f"opening jammed: yaw stalled at {math.degrees(wound):.0f} deg wound, expected "

@@ -15,7 +15,8 @@ import time
 import pytest
 
 from sparo_mission import frames
-from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.execution.streamer import SetpointStreamer
+from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.mission.config import SafetySettings, VehicleLimits
 from sparo_mission.types import PositionTarget, RateThrustTarget
 from sparo_mission.vehicle.mavsdk_link import MavsdkLink
@@ -325,32 +326,52 @@ def _watch_for_brake(flight: Flight, stop: threading.Event, seen: list) -> None:
         time.sleep(0.005)
 
 
+STALL_LIMIT_S = 1.0
+
+
 async def _stream_with_watchdog(flight: Flight):
+    """Stream a hover with the graded watchdog; its hold setpoint is a position hold here."""
     link = flight.link
-    streamer = SetpointStreamer(link)
-    watchdog = Watchdog(streamer, link, setpoint_timeout_s=SAFETY.setpoint_timeout_s)
     hover = flight.hover_here()
+    streamer = SetpointStreamer(link)
+    watchdog = Watchdog(streamer, link, setpoint_timeout_s=SAFETY.setpoint_timeout_s, stall_limit_s=STALL_LIMIT_S,
+                        hold_setpoint=lambda: hover)
     await link.start_guided(hover)
     streamer.set_source(lambda t: hover)
     streamer.start()
     watchdog.start()
     await asyncio.sleep(1.0)
-    assert not watchdog.fired.is_set()
+    assert not watchdog.late and not watchdog.fired.is_set()
     return streamer, watchdog
 
 
-async def test_watchdog_brakes_the_vehicle(flight):
+async def test_watchdog_holds_a_short_stall_and_brakes_a_long_one(flight):
+    """Over real MAVLink to the simulator: a frozen loop for 0.6 s is held (setpoints from the
+    watchdog's thread keep the vehicle in GUIDED, on its position); the streaming task dead for
+    longer than the stall limit ends in BRAKE; a loop frozen past the limit brakes from the thread."""
     link = flight.link
     await flight.take_off()
 
-    # 1) the streaming task dies: the asyncio watchdog commands BRAKE
+    # 1) the loop freezes for 0.6 s: held from the thread, resumed, never BRAKE
+    streamer, watchdog = await _stream_with_watchdog(flight)
+    before = (await flight.truth())["link"]["packets_in"]
+    time.sleep(0.6)                      # the event loop is frozen: no asyncio task runs
+    await asyncio.sleep(0.3)
+    truth = await flight.truth()
+    await watchdog.stop()
+    await streamer.stop()
+    assert truth["mode"] == "GUIDED" and not watchdog.fired.is_set() and watchdog.late_episodes == 1
+    assert watchdog.holds_sent >= 3, "the thread did not hold during the freeze"
+    assert truth["link"]["packets_in"] - before >= 30 + 3   # our own stream + the thread's holds
+
+    # 2) the streaming task dies: held, then BRAKE at the stall limit
     streamer, watchdog = await _stream_with_watchdog(flight)
     stop, seen = threading.Event(), []
     watcher = threading.Thread(target=_watch_for_brake, args=(flight, stop, seen), daemon=True)
     watcher.start()
     try:
         streamer.task.cancel()
-        await asyncio.wait_for(watchdog.fired.wait(), 2.0)
+        await asyncio.wait_for(watchdog.fired.wait(), STALL_LIMIT_S + 1.0)
         await asyncio.to_thread(watcher.join, 3.0)
     finally:
         stop.set()
@@ -358,26 +379,25 @@ async def test_watchdog_brakes_the_vehicle(flight):
         await streamer.stop()
     assert seen, "the simulator never went to BRAKE"
     reaction_s = seen[0] - streamer.last_sent_s
-    print(f"\nwatchdog, task killed: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms")
-    assert 0.2 <= reaction_s <= 0.35
+    print(f"\nwatchdog, task killed: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms "
+          f"(stall limit {STALL_LIMIT_S:g} s)")
+    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.15
+    assert link.state.mode == "BRAKE" and not link.state.mode_external     # ours, not a pilot
     # Nothing resends behind our back (MAVSDK's offboard plugin would send 20 setpoints a second):
-    # with the stream dead, the simulator hears little more than our 1 Hz heartbeat.
+    # with the stream dead and the vehicle in BRAKE, the simulator hears little more than our heartbeat.
     before = (await flight.truth())["link"]["packets_in"]
     await asyncio.sleep(2.0)
     after = (await flight.truth())["link"]["packets_in"]
-    print(f"packets from us in 2 s with the stream dead: {after - before}")
     assert after - before <= 10, f"{after - before} packets in 2 s with the stream dead"
 
-    # 2) the event loop freezes: the watchdog thread commands BRAKE while the loop is blocked
-    await flight.until_truth(lambda s: s["mode"] == "BRAKE", 1.0, "still BRAKE")
+    # 3) the loop freezes past the limit: the thread commands BRAKE while the loop is blocked
     streamer, watchdog = await _stream_with_watchdog(flight)
     await flight.until_truth(lambda s: s["mode"] == "GUIDED", 2.0, "GUIDED again")
     stop, seen = threading.Event(), []
     watcher = threading.Thread(target=_watch_for_brake, args=(flight, stop, seen), daemon=True)
     watcher.start()
     try:
-        t_freeze = time.monotonic()
-        time.sleep(0.6)  # the loop is frozen: no asyncio task runs
+        time.sleep(STALL_LIMIT_S + 0.4)
         t_thaw = time.monotonic()
         await asyncio.wait_for(watchdog.fired.wait(), 2.0)
         await asyncio.to_thread(watcher.join, 3.0)
@@ -385,14 +405,11 @@ async def test_watchdog_brakes_the_vehicle(flight):
         stop.set()
         await watchdog.stop()
         await streamer.stop()
-    assert seen, "the simulator never went to BRAKE"
+    assert seen and seen[0] < t_thaw, "BRAKE only came after the loop thawed: the thread path did not work"
     reaction_s = seen[0] - streamer.last_sent_s
-    print(f"watchdog, loop frozen: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms "
-          f"(BRAKE {t_thaw - seen[0]:.2f} s before the loop thawed)")
-    assert seen[0] < t_thaw, "BRAKE only came after the loop thawed: the thread path did not work"
-    assert 0.2 <= reaction_s <= 0.35
-    assert streamer.last_sent_s < t_freeze + 0.011  # nothing was sent during or after the freeze
-    assert link.state.mode == "BRAKE"
+    print(f"watchdog, loop frozen: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms")
+    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.15
+    assert link.state.mode == "BRAKE" and not link.state.mode_external
 
     await flight.land_and_disarm()
 

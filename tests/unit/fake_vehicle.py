@@ -5,7 +5,9 @@ move the vehicle vertically by (thrust - hover) / m. The world has one horizonta
 anchor: a tip pushed up against it stops there and, if the gripper is set to close, closes it.
 Yawing a closed gripper winds the cable; after `open_after_rad` the gripper is open and the yaw
 stalls (the cable is at its end). Faults are plain attributes (see `FakeVehicle.__init__`).
-`send` runs the same SetpointCheck as MavsdkLink (limits, geofence around the mission).
+`send` runs the same SetpointCheck as MavsdkLink (limits, geofence around the mission), and the
+same mode bookkeeping (ModeTracker): modes changed through the port's commands are ours; setting
+`vehicle.mode` directly is the pilot (VehicleState.mode_external).
 """
 from __future__ import annotations
 
@@ -17,6 +19,8 @@ from dataclasses import replace
 from sparo_mission.types import (
     PositionTarget, PreflightCheck, PreflightReport, RateThrustTarget, VehicleState,
 )
+from sparo_mission.vehicle.mavlink_encoding import COPTER_MODE_NUMBERS
+from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 from sparo_mission.vehicle.setpoint_check import SetpointCheck
 
 G = 9.81
@@ -45,6 +49,7 @@ class FakeVehicle:
         self.yaw = 0.3                      # wrapped yaw reported; unwrapped kept internally
         self.yaw_cont = 0.3
         self.armed = False
+        self.modes = ModeTracker()
         self.mode = "STABILIZE"
         self.link_ok = True
         self.battery_pct = 90.0
@@ -59,6 +64,13 @@ class FakeVehicle:
         self.history: list[dict] = []       # truth samples
         self._task = None
         self._state = VehicleState()
+
+    # ------------------------------------------------------------------ modes
+    def _command_mode(self, mode: str) -> None:
+        """A mode change through the port (ours), as MavsdkLink notes it before sending."""
+        self.modes.command(mode)
+        self.modes.took_over()
+        self.mode = mode
 
     # ------------------------------------------------------------------ VehiclePort
     async def connect(self, url, timeout_s):
@@ -90,12 +102,12 @@ class FakeVehicle:
 
     async def takeoff(self, altitude_m):
         self.commands.append("takeoff")
-        self.mode = "GUIDED"
+        self._command_mode("GUIDED")
         self.takeoff_alt = altitude_m
 
     async def start_guided(self, first):
         self.commands.append("guided")
-        self.mode = "GUIDED"
+        self._command_mode("GUIDED")
         self.sp = first
 
     def send(self, sp):
@@ -110,16 +122,16 @@ class FakeVehicle:
         self.hold_now()
 
     def hold_now(self):
-        self.mode = "BRAKE"
+        self._command_mode("BRAKE")
         self.sp = PositionTarget(p_m=tuple(self.p), yaw_rad=self.yaw)
 
     async def land(self):
         self.commands.append("land")
-        self.mode = "LAND"
+        self._command_mode("LAND")
 
     async def return_to_launch(self):
         self.commands.append("rtl")
-        self.mode = "RTL"
+        self._command_mode("RTL")
 
     # ------------------------------------------------------------------ physics
     @property
@@ -132,11 +144,12 @@ class FakeVehicle:
             t_next += self.dt_s
             await asyncio.sleep(max(0.0, t_next - time.monotonic()))
             self._step(self.dt_s)
+            self.modes.observe(COPTER_MODE_NUMBERS.get(self.mode, 99), time.monotonic())
             self._state = VehicleState(
                 stamp_s=time.monotonic(), p_m=tuple(self.p), v_m_s=tuple(self.v),
                 q=(math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)), yaw_rad=self.yaw,
                 armed=self.armed, mode=self.mode, in_air=self.in_air, battery_pct=self.battery_pct,
-                link_ok=self.link_ok, home_set=True, armable=True)
+                link_ok=self.link_ok, home_set=True, armable=True, mode_external=self.modes.external)
             self.history.append({"t": time.monotonic(), "p": tuple(self.p), "gripper": self.gripper,
                                  "yaw": self.yaw_cont, "attached": self.attached_to, "mode": self.mode,
                                  "armed": self.armed})

@@ -1,4 +1,5 @@
-"""SetpointStreamer timing (drift-free, skip-not-burst) and the Watchdog (task killed, loop frozen)."""
+"""SetpointStreamer timing (drift-free, skip-not-burst) and the graded Watchdog (late: hold and
+resume; past the stall limit: BRAKE in free flight, the perched hold when attached)."""
 from __future__ import annotations
 
 import asyncio
@@ -7,7 +8,8 @@ import time
 
 import pytest
 
-from sparo_mission.execution.streamer import SetpointStreamer, Watchdog
+from sparo_mission.execution.streamer import SetpointStreamer
+from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.types import PositionTarget
 
 
@@ -119,16 +121,37 @@ async def test_invalid_setpoint_halts_streamer():
     assert streamer.streaming  # still expected to stream: the watchdog must notice and brake
 
 
-async def test_watchdog_brakes_after_a_rejected_setpoint():
+HOLD = PositionTarget(p_m=(9.0, 9.0, 9.0))          # what the watchdog sends while the stream is late
+
+
+class HoldRecorder:
+    """The executor's side of the watchdog: the hold setpoint, attached or not, abort requests."""
+
+    def __init__(self, attached=False):
+        self.attached = attached
+        self.fired: list[str] = []
+
+    def watchdog(self, streamer, port, **kw):
+        kw.setdefault("setpoint_timeout_s", 0.2)
+        kw.setdefault("stall_limit_s", 1.0)
+        return Watchdog(streamer, port, hold_setpoint=lambda: HOLD, attached=lambda: self.attached,
+                        on_fire=self.fired.append, **kw)
+
+
+def holds_sent(port):
+    return [t for t, sp in port.sent if sp is HOLD]
+
+
+async def test_watchdog_brakes_at_once_after_a_rejected_setpoint():
     class RejectAfterPort(FakePort):
         def send(self, setpoint):
-            if len(self.sent) >= 20:
+            if len(self.sent) >= 20 and setpoint is not HOLD:
                 raise ValueError("v_m_s: |v| = 9.000 m/s above the limit")
             super().send(setpoint)
 
-    port = RejectAfterPort()
+    port, rec = RejectAfterPort(), HoldRecorder()
     streamer = SetpointStreamer(port)
-    watchdog = Watchdog(streamer, port, setpoint_timeout_s=0.2)
+    watchdog = rec.watchdog(streamer, port)
     streamer.set_source(hover)
     streamer.start()
     watchdog.start()
@@ -138,75 +161,111 @@ async def test_watchdog_brakes_after_a_rejected_setpoint():
     finally:
         await watchdog.stop()
         await streamer.stop()
-    assert port.holds and len(port.sent) == 20
-    assert 0.2 <= min(t for _, t in port.holds) - port.sent[-1][0] <= 0.35
+    ours = [t for t, sp in port.sent if sp is not HOLD]
+    assert port.holds and len(ours) == 20 and "rejected" in rec.fired[0]
+    # a bug upstream is not a late stream: BRAKE as soon as the stream is late, not at the stall limit
+    assert 0.2 <= min(t for _, t in port.holds) - ours[-1] <= 0.35
 
 
-async def _run_watchdog_case(kill):
-    port = FakePort()
+async def _stall(kill, attached=False, stall_limit_s=1.0, resume_after_s=None):
+    port, rec = FakePort(), HoldRecorder(attached)
     streamer = SetpointStreamer(port)
-    fired_reasons = []
-    watchdog = Watchdog(streamer, port, setpoint_timeout_s=0.2, on_fire=fired_reasons.append)
+    watchdog = rec.watchdog(streamer, port, stall_limit_s=stall_limit_s)
     streamer.set_source(hover)
     streamer.start()
     watchdog.start()
     try:
         await asyncio.sleep(0.5)
-        assert not watchdog.fired.is_set()
+        assert not watchdog.late and not holds_sent(port)
         t_kill = await kill(streamer)
-        await asyncio.wait_for(watchdog.fired.wait(), 2.0)
-        await asyncio.sleep(0.05)
+        if resume_after_s is not None:
+            await asyncio.sleep(max(0.0, t_kill + resume_after_s - time.monotonic()))
+            streamer.start()                           # the stream is back
+            await asyncio.sleep(0.3)
+        else:
+            await asyncio.wait_for(watchdog.fired.wait(), stall_limit_s + 1.0)
+            await asyncio.sleep(0.3)
     finally:
         await watchdog.stop()
         await streamer.stop()
-    last_sent = port.sent[-1][0]
-    first_hold = min(t for _, t in port.holds)
-    return watchdog, port, fired_reasons, last_sent, first_hold, t_kill
+    return watchdog, port, rec, t_kill
 
 
-async def test_watchdog_fires_when_streaming_task_is_killed():
-    async def kill(streamer):
-        streamer.task.cancel()
-        return time.monotonic()
-
-    watchdog, port, reasons, last_sent, first_hold, _ = await _run_watchdog_case(kill)
-    reaction = first_hold - last_sent
-    print(f"watchdog reaction, task killed: {reaction * 1e3:.0f} ms ({watchdog.reason})")
-    assert 0.2 <= reaction <= 0.35
-    assert reasons and "setpoint" in reasons[0]
-    assert any(kind == "async" for kind, _ in port.holds)
+async def kill_task(streamer):
+    streamer.task.cancel()
+    await asyncio.sleep(0)
+    return time.monotonic()
 
 
-async def test_watchdog_fires_when_loop_is_blocked():
-    async def kill(streamer):
+async def test_a_short_stall_is_held_and_resumed_never_braked():
+    watchdog, port, rec, t_kill = await _stall(kill_task, resume_after_s=0.6)
+    holds = holds_sent(port)
+    ours = [t for t, sp in port.sent if sp is not HOLD]
+    last_before = max(t for t in ours if t < t_kill + 0.01)
+    print(f"short stall: first hold {1e3 * (holds[0] - last_before):.0f} ms after the last setpoint, "
+          f"{len(holds)} holds")
+    assert 0.2 <= holds[0] - last_before <= 0.3          # held from 0.2 s on ...
+    assert 3 <= len(holds) <= 5                          # ... at 10 Hz while late (0.4 s)
+    assert not port.holds and not rec.fired and not watchdog.fired.is_set()   # no BRAKE, no abort
+    assert watchdog.late_episodes == 1 and not watchdog.late
+    assert max(ours) > max(holds)                        # our own stream took over again
+
+
+async def test_a_stall_past_the_limit_brakes_and_aborts_in_free_flight():
+    watchdog, port, rec, t_kill = await _stall(kill_task, stall_limit_s=1.0)
+    ours = [t for t, sp in port.sent if sp is not HOLD]
+    first_brake = min(t for _, t in port.holds)
+    print(f"stall in free flight: BRAKE {1e3 * (first_brake - ours[-1]):.0f} ms after the last setpoint")
+    assert 1.0 <= first_brake - ours[-1] <= 1.15
+    assert rec.fired and "1.000 s" in rec.fired[0]
+    assert holds_sent(port) and max(holds_sent(port)) < first_brake   # held until the BRAKE, then quiet
+    assert any(kind == "async" for kind, _ in port.holds)             # confirmed with an ACKed command
+
+
+async def test_a_stall_past_the_limit_keeps_an_attached_vehicle_held_never_braked():
+    watchdog, port, rec, t_kill = await _stall(kill_task, attached=True, stall_limit_s=1.0)
+    assert rec.fired and not port.holds                  # the mission aborts, but no BRAKE ...
+    holds = holds_sent(port)
+    assert holds[-1] > watchdog.fired_at_s + 0.2         # ... and the perched hold goes on
+
+
+async def test_a_frozen_loop_is_held_from_the_thread_and_resumes():
+    async def freeze(streamer):
         t = time.monotonic()
-        time.sleep(0.5)  # the event loop is frozen: no asyncio watchdog can run now
+        time.sleep(0.6)          # the event loop is frozen: no asyncio task runs
         return t
 
-    watchdog, port, reasons, last_sent, first_hold, t_block = await _run_watchdog_case(kill)
-    reaction = first_hold - last_sent
-    print(f"watchdog reaction, loop blocked: {reaction * 1e3:.0f} ms ({watchdog.reason})")
-    assert 0.2 <= reaction <= 0.35
-    # the hold came from the thread, during the freeze
-    kind, t_hold = min(port.holds, key=lambda h: h[1])
-    assert kind == "sync" and t_hold < t_block + 0.5
-    # and was confirmed from the loop afterwards
-    assert any(k == "async" for k, _ in port.holds)
-    # the streamer does not resume once the loop is back
-    assert all(t < first_hold for t, _ in port.sent)
+    watchdog, port, rec, t_block = await _stall(freeze, resume_after_s=0.6)
+    holds = holds_sent(port)
+    assert holds and holds[0] < t_block + 0.6            # sent by the thread, during the freeze
+    assert not port.holds and not rec.fired
+    assert watchdog.late_episodes == 1
+
+
+async def test_a_frozen_loop_past_the_limit_brakes_from_the_thread():
+    async def freeze(streamer):
+        t = time.monotonic()
+        time.sleep(1.3)
+        return t
+
+    watchdog, port, rec, t_block = await _stall(freeze, stall_limit_s=1.0)
+    kind, t_brake = min(port.holds, key=lambda h: h[1])
+    assert kind == "sync" and t_brake < t_block + 1.3    # during the freeze, from the thread
+    assert rec.fired
 
 
 async def test_watchdog_quiet_while_not_streaming():
-    port = FakePort()
+    port, rec = FakePort(), HoldRecorder()
     streamer = SetpointStreamer(port)
-    watchdog = Watchdog(streamer, port, setpoint_timeout_s=0.2)
+    watchdog = rec.watchdog(streamer, port)
     streamer.start()
     watchdog.start()
     await asyncio.sleep(0.4)      # no source: e.g. the autopilot flies NAV_TAKEOFF itself
-    time.sleep(0.3)               # even a frozen loop is no reason to brake then
+    time.sleep(0.3)               # even a frozen loop is no reason to hold then
     await asyncio.sleep(0.05)
     streamer.set_source(hover)    # streaming starts: a fresh start is not stale
     await asyncio.sleep(0.4)
     await watchdog.stop()
     await streamer.stop()
-    assert not watchdog.fired.is_set() and not port.holds
+    assert not watchdog.fired.is_set() and not port.holds and not holds_sent(port)
+    assert watchdog.late_episodes == 0

@@ -1,0 +1,305 @@
+"""Measure what an autopilot does on its own, the same way on both: our emulated ArduCopter
+(sparo-sim) and ArduCopter 4.8's own flight code over the same physics (JSON backend).
+
+    python bench/probe_autopilot.py [--arducopter BINARY] [--out bench/results/autopilot_probe]
+
+A raw pymavlink client (sysid 1: the companion, the sysid the GCS failsafe watches) arms in
+GUIDED, takes off to 2 m and then, one at a time:
+
+- takeoff: time from the arm command to 1.85 m and to settled (|vz| < 0.2 m/s), peak height;
+- guid_timeout: a 1 m/s velocity target sent once; how long the vehicle keeps moving;
+- brake: flying north at 2 m/s (velocity targets at 20 Hz), then BRAKE: stopping time and distance;
+- land: LAND from 2 m: mean descent rate, touchdown, touchdown to disarm;
+- gcs_failsafe: after a new takeoff, our heartbeats stop: time until the autopilot is in LAND.
+
+Writes `<out>.json` and `<out>.md` side by side. Runs at 1x real time (the JSON backend fast-boots).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = """\
+name: probe
+vehicle: {mass_kg: 2.3}
+start_m: [0.0, 0.0, 1.5]
+targets:
+  - {name: far-away, anchor_m: [-8.0, -8.0, 2.5], diameter_m: 0.04}
+"""
+GUIDED, LAND, BRAKE = 4, 9, 17
+
+
+def _pymavlink():
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    return mavutil
+
+
+class Probe:
+    def __init__(self, url: str):
+        mavutil = _pymavlink()
+        self.mav = mavutil.mavlink_connection(url, source_system=1, source_component=191)
+        self.lock = threading.Lock()
+        self.t0 = time.monotonic()
+        self.pos = (0.0, 0.0, 0.0)    # NED
+        self.vel = (0.0, 0.0, 0.0)
+        self.mode = -1
+        self.armed = False
+        self.heartbeats = True
+        self.texts: list[str] = []
+        self._stop = threading.Event()
+        self._rx = threading.Thread(target=self._receive, daemon=True)
+        self._hb = threading.Thread(target=self._heartbeat, daemon=True)
+
+    # -- io -------------------------------------------------------------------------------------
+    def start(self, timeout_s: float = 120.0) -> None:
+        self.mav.wait_heartbeat(timeout=timeout_s)
+        self._rx.start()
+        self._hb.start()
+        for msg_id, hz in ((32, 50), (30, 50), (1, 4), (245, 4)):   # LOCAL_POSITION_NED, ATTITUDE, ...
+            self.command(511, msg_id, 1e6 / hz)
+
+    def _receive(self) -> None:
+        while not self._stop.is_set():
+            m = self.mav.recv_match(blocking=True, timeout=0.2)
+            if m is None:
+                continue
+            t = m.get_type()
+            with self.lock:
+                if t == "LOCAL_POSITION_NED":
+                    self.pos, self.vel = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+                elif t == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                    self.mode, self.armed = m.custom_mode, bool(m.base_mode & 128)
+                elif t == "STATUSTEXT":
+                    self.texts.append(f"{time.monotonic() - self.t0:.1f} {m.text}")
+
+    def _heartbeat(self) -> None:
+        while not self._stop.is_set():
+            if self.heartbeats:
+                self.mav.mav.heartbeat_send(18, 8, 0, 0, 4)     # ONBOARD_CONTROLLER, INVALID autopilot
+            time.sleep(1.0)
+
+    def close(self) -> None:
+        self._stop.set()
+
+    def command(self, cmd: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.mav.command_long_send(1, 1, cmd, 0, *p)
+
+    def set_mode(self, mode: int) -> None:
+        self.command(176, 1, mode)
+
+    def velocity(self, vn: float, ve: float, vd: float) -> None:
+        self.mav.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111000111, 0, 0, 0, vn, ve, vd,
+                                                        0, 0, 0, 0, 0)
+
+    def hold_here(self) -> None:
+        with self.lock:
+            n, e, d = self.pos
+        self.mav.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110111111000, n, e, d, 0, 0, 0,
+                                                        0, 0, 0, 0, 0)
+
+    def until(self, pred, timeout_s: float, what: str) -> float:
+        t0 = time.monotonic()
+        while not pred():
+            if time.monotonic() - t0 > timeout_s:
+                raise TimeoutError(f"{what}: not within {timeout_s} s (mode {self.mode}, armed {self.armed}, "
+                                   f"pos {self.pos}); {self.texts[-3:]}")
+            time.sleep(0.01)
+        return time.monotonic() - t0
+
+    @property
+    def height(self) -> float:
+        return -self.pos[2]
+
+    # -- procedures -------------------------------------------------------------------------------
+    def arm_and_take_off(self, alt_m: float = 2.0) -> dict:
+        self.set_mode(GUIDED)
+        self.until(lambda: self.mode == GUIDED, 10, "GUIDED")
+        t_arm = time.monotonic()
+        deadline = t_arm + 60
+        while not self.armed:          # the estimator may still be settling: retry
+            self.command(400, 1)
+            time.sleep(1.0)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"not armable: {self.texts[-3:]}")
+        t_armed = time.monotonic()
+        self.command(22, 0, 0, 0, 0, 0, 0, alt_m)
+        peak = 0.0
+        t_reach = t_settled = None
+        while time.monotonic() - t_armed < 30:
+            h, vz = self.height, -self.vel[2]
+            peak = max(peak, h)
+            if t_reach is None and h >= alt_m - 0.15:
+                t_reach = time.monotonic()
+            if t_reach is not None and abs(vz) < 0.2 and h >= alt_m - 0.15:
+                t_settled = time.monotonic()
+                break
+            time.sleep(0.01)
+        return {"arm_to_reach_s": (t_reach or math.nan) - t_armed, "arm_to_settled_s": (t_settled or math.nan) - t_armed,
+                "peak_m": peak, "overshoot_m": peak - alt_m}
+
+    def guid_timeout(self) -> dict:
+        self.hold_here()
+        time.sleep(2.0)
+        self.velocity(1.0, 0.0, 0.0)          # once
+        t0 = time.monotonic()
+        moving_until = t0
+        while time.monotonic() - t0 < 6.0:
+            if abs(self.vel[0]) > 0.3:
+                moving_until = time.monotonic()
+            time.sleep(0.01)
+        self.hold_here()
+        time.sleep(2.0)
+        return {"kept_moving_s": moving_until - t0}
+
+    def brake(self, speed_m_s: float = 2.0) -> dict:
+        self.hold_here()
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 4.0:
+            self.velocity(speed_m_s, 0.0, 0.0)
+            time.sleep(0.05)
+        with self.lock:
+            p0, v0 = self.pos, self.vel[0]
+        t_brake = time.monotonic()
+        self.set_mode(BRAKE)
+        self.until(lambda: self.mode == BRAKE, 3, "BRAKE")
+        self.until(lambda: abs(self.vel[0]) < 0.05, 10, "stopped")
+        stop_time_s = time.monotonic() - t_brake
+        time.sleep(0.5)
+        with self.lock:
+            p1 = self.pos
+        self.set_mode(GUIDED)
+        self.until(lambda: self.mode == GUIDED, 3, "GUIDED")
+        self.hold_here()
+        time.sleep(1.0)
+        return {"speed_m_s": v0, "stop_time_s": stop_time_s, "stop_distance_m": p1[0] - p0[0]}
+
+    def land(self) -> dict:
+        with self.lock:
+            h0 = self.height
+        t0 = time.monotonic()
+        self.set_mode(LAND)
+        self.until(lambda: self.mode == LAND, 3, "LAND")
+        touch = self.until(lambda: self.height < 0.05, 60, "touchdown")
+        disarm = self.until(lambda: not self.armed, 30, "disarmed")
+        return {"from_m": h0, "mean_descent_m_s": h0 / touch, "to_touchdown_s": touch,
+                "touchdown_to_disarm_s": disarm}
+
+    def gcs_failsafe(self) -> dict:
+        self.hold_here()
+        time.sleep(2.0)
+        self.heartbeats = False
+        t0 = time.monotonic()
+        to_land = self.until(lambda: self.mode == LAND, 15, "GCS failsafe LAND")
+        self.heartbeats = True
+        self.until(lambda: not self.armed, 60, "landed and disarmed")
+        return {"silence_to_land_s": to_land}
+
+
+def start_vehicle(vehicle: str, mission: Path, workdir: Path, arducopter: str | None):
+    port = 14590
+    if vehicle == "sim":
+        cmd = [str(Path(sys.executable).parent / "sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}",
+               "--ekf-ready-s", "2"]
+        env = None
+    else:
+        cmd = ["bash", str(ROOT / "sitl" / "run_arducopter_json.sh"), arducopter, str(mission), "--instance", "5",
+               "--udp", "--wipe", "--fast-boot", "30", "--speedup", "10"]
+        env = {**os.environ, "PYTHON": sys.executable, "SPARO_SITL_RUN_DIR": str(workdir)}
+        port = 14540 + 50
+    log = open(workdir / f"{vehicle}.log", "wb")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    return proc, f"udpin:127.0.0.1:{port}"
+
+
+def probe(vehicle: str, arducopter: str | None) -> dict:
+    with tempfile.TemporaryDirectory(prefix=f"probe-{vehicle}-") as tmp:
+        workdir = Path(tmp)
+        mission = workdir / "probe.yaml"
+        mission.write_text(MISSION)
+        proc, url = start_vehicle(vehicle, mission, workdir, arducopter)
+        p = Probe(url)
+        out: dict = {}
+        try:
+            p.start()
+            if vehicle == "sim":        # the emulator ships its defaults; set what the real one has from our .parm
+                _configure(p)
+            out["takeoff"] = p.arm_and_take_off(2.0)
+            out["guid_timeout"] = p.guid_timeout()
+            out["brake"] = p.brake(2.0)
+            out["land"] = p.land()
+            out["takeoff_2"] = p.arm_and_take_off(2.0)
+            out["gcs_failsafe"] = p.gcs_failsafe()
+        except Exception as exc:  # noqa: BLE001 - a failed probe is reported with what it had
+            out["error"] = f"{type(exc).__name__}: {exc}"
+        finally:
+            p.close()
+            proc.send_signal(2)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        return out
+
+
+def _configure(p: Probe) -> None:
+    """The parameters run_arducopter_json.sh loads from sparo-arducopter.parm, on the emulator."""
+    sys.path.insert(0, str(ROOT))
+    from sparo_mission.vehicle.required_params import read_parm_file
+
+    for name, value in read_parm_file(ROOT / "sitl" / "params" / "sparo-arducopter.parm").items():
+        p.mav.mav.param_set_send(1, 1, name.encode(), float(value), 9)
+        time.sleep(0.01)
+    time.sleep(1.0)
+
+
+def markdown(results: dict) -> str:
+    lines = ["# What the autopilot does on its own: emulated vs ArduCopter 4.8 (same physics)", "",
+             "`bench/probe_autopilot.py`: a raw pymavlink companion (sysid 1), GUIDED, 1x real time.", "",
+             "| measurement | emulated | ArduCopter 4.8 |", "|---|---|---|"]
+    sim, real = results.get("sim", {}), results.get("arducopter", {})
+    for group in ("takeoff", "guid_timeout", "brake", "land", "gcs_failsafe"):
+        keys = sorted(set(sim.get(group, {})) | set(real.get(group, {})))
+        for k in keys:
+            e, r = sim.get(group, {}).get(k), real.get(group, {}).get(k)
+            f = (lambda v: "-" if v is None else f"{v:.2f}")
+            lines.append(f"| {group}: {k} | {f(e)} | {f(r)} |")
+    for v in ("sim", "arducopter"):
+        if results.get(v, {}).get("error"):
+            lines.append(f"\n{v}: {results[v]['error']}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--arducopter", default=os.environ.get("ARDUCOPTER"))
+    ap.add_argument("--vehicles", nargs="+", default=["sim", "arducopter"])
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "autopilot_probe"))
+    args = ap.parse_args(argv)
+    results = {}
+    for v in args.vehicles:
+        if v == "arducopter" and not args.arducopter:
+            continue
+        print(f"probing {v} ...", flush=True)
+        results[v] = probe(v, args.arducopter)
+        print(json.dumps(results[v], indent=1), flush=True)
+    out = Path(args.out)
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1) + "\n")
+    out.with_suffix(".md").write_text(markdown(results))
+    print(markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,258 @@
+"""The stream watchdog: graded reactions when setpoints stop reaching the vehicle.
+
+A late setpoint or a stalled event loop is not a mission failure while the vehicle is fine. What
+ArduCopter does without us (ModeGuided, measured on 4.8): a position target is held forever;
+velocity, acceleration and attitude/thrust targets are followed for GUID_TIMEOUT (we set 1 s),
+then it stops and holds (level, climb rate 0). Our own heartbeats come from MAVSDK's thread, so a
+stalled loop does not trip the GCS failsafe. Hence three levels, by the age of the newest
+setpoint the streamer sent:
+
+    fresh   <= setpoint_timeout_s (0.2 s)   nothing to do
+    late    >  setpoint_timeout_s           hold: we send `hold_setpoint()` ourselves, 10 times a
+                                            second (free flight: a position hold where the vehicle
+                                            is; attached: level at the thrust it has, never a
+                                            position target on a vehicle held by its claws), log
+                                            "stream_late"; when the stream is back: "stream_resumed"
+    stalled >  stall_limit_s (1.5 s: past   free flight: BRAKE and abort ("fired"); attached: keep
+               GUID_TIMEOUT, before the     the hold going and abort (the mission's abort from a
+               2 s GCS failsafe)            perched state keeps it perched). A rejected setpoint
+                                            (the streamer halted) fires at once, from "late".
+
+Both an asyncio task (the streaming task died, the loop is alive) and a thread (the loop itself
+is frozen: no task can run) watch the same clock; the first to see a level acts, under one lock.
+The thread sends through the port's synchronous paths (`port.send`, `hold_sync` = BRAKE via
+`port.hold_now`), which need no event loop and are attributed to us by the link's mode
+bookkeeping, so our own BRAKE is never taken for a pilot. Neither can help while a C extension
+holds the GIL (CasADi does), which is why planning runs in another process.
+"""
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from sparo_mission.execution.streamer import SetpointStreamer
+from sparo_mission.tasks import cancel_and_wait
+from sparo_mission.types import Setpoint
+
+_log = logging.getLogger(__name__)
+
+HOLD_PERIOD_S = 0.1            # keep-alive hold setpoints while the stream is late
+DEFAULT_STALL_LIMIT_S = 1.5    # GUID_TIMEOUT (1 s) < this < FS_GCS_TIMEOUT (2 s)
+
+
+class Watchdog:
+    """Supervises the streamer while it streams (a source is set); phases where the autopilot
+    flies on its own (NAV_TAKEOFF, LAND) clear the source and are not supervised.
+
+    `fired` (asyncio.Event) is set once the stall limit is passed (or a setpoint was rejected),
+    `reason` says why, `reaction_s` is the age of the newest setpoint then. `late_episodes`
+    counts late-and-resumed episodes."""
+
+    def __init__(
+        self,
+        streamer: SetpointStreamer,
+        port: Any,
+        *,
+        setpoint_timeout_s: float = 0.2,
+        stall_limit_s: float = DEFAULT_STALL_LIMIT_S,
+        hold_setpoint: Callable[[], Setpoint | None] | None = None,
+        attached: Callable[[], bool] = lambda: False,
+        hold_sync: Callable[[], None] | None = None,
+        on_fire: Callable[[str], None] | None = None,
+        log: Any | None = None,
+        use_thread: bool = True,
+        check_period_s: float = 0.02,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._streamer = streamer
+        self._port = port
+        self.setpoint_timeout_s = setpoint_timeout_s
+        self.stall_limit_s = max(stall_limit_s, setpoint_timeout_s)
+        self._hold_setpoint = hold_setpoint
+        self._attached = attached
+        # The synchronous BRAKE path for the thread; built before flight, usable without the loop.
+        self._hold_sync = hold_sync if hold_sync is not None else getattr(port, "hold_now", None)
+        self._on_fire = on_fire
+        self._log = log
+        self._use_thread = use_thread
+        self._check_period_s = check_period_s
+        self._clock = clock
+        self.fired = asyncio.Event()
+        self.reason: str | None = None
+        self.fired_at_s = math.nan
+        self.reaction_s = math.nan
+        self.braked = False
+        self.hold_error: BaseException | None = None
+        self.late_since_s = math.nan          # the current late episode (nan: fresh)
+        self.late_episodes = 0
+        self.last_resumed_s = math.nan        # when the newest late episode ended
+        self.holds_sent = 0
+        self._last_hold_s = -math.inf
+        self._lock = threading.Lock()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._thread: threading.Thread | None = None
+        self._thread_stop = threading.Event()
+        self._supervising_since_s = math.nan  # when streaming started (a fresh start is not stale)
+        self._brake_tasks: set[asyncio.Task[None]] = set()
+
+    # -- lifecycle --------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the asyncio task and the thread. Call from inside the running loop."""
+        self._loop = asyncio.get_running_loop()
+        self._thread_stop.clear()
+        if self._task is None or self._task.done():
+            self._task = self._loop.create_task(self._run(), name="setpoint-watchdog")
+        if self._use_thread and (self._thread is None or not self._thread.is_alive()):
+            self._thread = threading.Thread(target=self._thread_run, name="setpoint-watchdog", daemon=True)
+            self._thread.start()
+
+    async def stop(self) -> None:
+        """Stop supervising. A BRAKE still in flight is cancelled: whoever stops the watchdog has
+        taken over the vehicle (e.g. commanded LAND), and a late BRAKE must not override that."""
+        self._thread_stop.set()
+        await cancel_and_wait(*self._brake_tasks)
+        self._brake_tasks.clear()
+        task, self._task = self._task, None
+        await cancel_and_wait(task)
+        if self._thread is not None:
+            await asyncio.get_running_loop().run_in_executor(None, self._thread.join, 2.0)
+            self._thread = None
+
+    @property
+    def late(self) -> bool:
+        return not math.isnan(self.late_since_s)
+
+    # -- the one check, from the task and from the thread -------------------------------------------
+
+    def _age_s(self, now_s: float) -> float | None:
+        """Age of the newest setpoint while streaming, else None."""
+        if not self._streamer.streaming:
+            self._supervising_since_s = math.nan
+            return None
+        if math.isnan(self._supervising_since_s):
+            self._supervising_since_s = now_s
+        last_s = self._streamer.last_sent_s
+        newest_s = self._supervising_since_s if math.isnan(last_s) else max(last_s, self._supervising_since_s)
+        return now_s - newest_s
+
+    def check(self, now_s: float, where: str) -> None:
+        with self._lock:
+            age_s = self._age_s(now_s)
+            if age_s is None or age_s <= self.setpoint_timeout_s:
+                if self.late:
+                    self._resumed(now_s, where)
+                return
+            if not self.late:
+                self.late_since_s = now_s
+                self.late_episodes += 1
+                self._event("stream_late", setpoint_age_s=round(age_s, 3), detector=where,
+                            attached=bool(self._attached()))
+            halted = self._streamer.halted_reason
+            if self.reason is None and (age_s > self.stall_limit_s or halted is not None):
+                self._fire(f"setpoint rejected ({halted})" if halted and age_s <= self.stall_limit_s else
+                           f"newest setpoint is {age_s:.3f} s old (limit {self.stall_limit_s:.3f} s)",
+                           now_s, where)
+            if not self.braked and now_s - self._last_hold_s >= HOLD_PERIOD_S:
+                self._last_hold_s = now_s
+                self._send_hold()
+
+    def _resumed(self, now_s: float, where: str) -> None:
+        duration_s = now_s - self.late_since_s
+        self.late_since_s = math.nan
+        self.last_resumed_s = now_s
+        self._event("stream_resumed", late_for_s=round(duration_s, 3), detector=where,
+                    holds_sent=self.holds_sent)
+
+    def _send_hold(self) -> None:
+        sp = None
+        if self._hold_setpoint is not None:
+            try:
+                sp = self._hold_setpoint()
+            except Exception as exc:  # noqa: BLE001 - no hold is better than a crashed watchdog
+                _log.error("watchdog: hold setpoint failed: %s", exc)
+        if sp is None:
+            return
+        try:
+            self._port.send(sp)
+            self.holds_sent += 1
+        except Exception as exc:  # noqa: BLE001 - the link is down or the setpoint is refused
+            self.hold_error = exc
+            _log.error("watchdog: sending the hold setpoint failed: %s", exc)
+
+    def _fire(self, reason: str, now_s: float, where: str) -> None:
+        self.reason = reason
+        self.fired_at_s = now_s
+        last_s = self._streamer.last_sent_s
+        self.reaction_s = now_s - last_s if not math.isnan(last_s) else math.nan
+        attached = bool(self._attached())
+        _log.error("watchdog (%s): %s -> %s, abort", where, reason, "hold attached" if attached else "BRAKE")
+        self._event("watchdog", reason=reason, detector=where, setpoint_age_s=self.reaction_s,
+                    reaction="keep the perched hold" if attached else "BRAKE")
+        if not attached:
+            # free flight: the autopilot's own hold (BRAKE), now, whatever the loop does
+            self._streamer.halt(f"watchdog: {reason}")
+            self.braked = True
+            if self._hold_sync is not None and where == "thread":
+                try:
+                    self._hold_sync()
+                except Exception as exc:  # noqa: BLE001 - the loop side retries through port.hold()
+                    self.hold_error = exc
+                    _log.error("watchdog thread: synchronous BRAKE failed: %s", exc)
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(self._fire_on_loop, attached, where)
+            except RuntimeError:
+                pass
+
+    def _event(self, name: str, **fields: Any) -> None:
+        if self._log is not None:
+            self._log.event(name, **fields)
+
+    # -- loop side ---------------------------------------------------------------------------------
+
+    def _fire_on_loop(self, attached: bool, where: str) -> None:
+        self.fired.set()
+        if self._on_fire is not None:
+            try:
+                self._on_fire(self.reason or "watchdog")
+            except Exception as exc:  # noqa: BLE001
+                _log.error("watchdog on_fire callback failed: %s", exc)
+        if not attached and not self._thread_stop.is_set():
+            task = asyncio.get_running_loop().create_task(self._brake_from_loop(where), name="watchdog-brake")
+            self._brake_tasks.add(task)
+            task.add_done_callback(self._brake_tasks.discard)
+
+    async def _brake_from_loop(self, where: str) -> None:
+        """BRAKE with an acknowledged command (the thread's synchronous one is not confirmed)."""
+        state = getattr(self._port, "state", None)
+        if where == "thread" and self.hold_error is None and getattr(state, "mode", "") == "BRAKE":
+            return
+        try:
+            await self._port.hold()
+        except Exception as exc:  # noqa: BLE001
+            self.hold_error = exc
+            _log.error("watchdog: hold() failed: %s", exc)
+            # Retry only while the vehicle still follows setpoints (GUIDED): if the mode changed
+            # meanwhile (pilot, LAND commanded, a failsafe), a second BRAKE would fight it.
+            if self._hold_sync is not None and getattr(state, "mode", "GUIDED") == "GUIDED":
+                try:
+                    self._hold_sync()
+                except Exception as exc2:  # noqa: BLE001
+                    _log.error("watchdog: synchronous hold failed too: %s", exc2)
+
+    async def _run(self) -> None:
+        while True:
+            await asyncio.sleep(self._check_period_s)
+            self.check(self._clock(), "loop")
+
+    def _thread_run(self) -> None:
+        while not self._thread_stop.wait(self._check_period_s):
+            self.check(self._clock(), "thread")

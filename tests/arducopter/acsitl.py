@@ -1,0 +1,88 @@
+"""Helpers for the real-ArduCopter tests: find the binary, start plain SITL, read its parameters,
+fly dry runs on it. A uniquely named module (not conftest) so that it never clashes with the
+other test directories' helpers."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+CONVENTIONAL = Path.home() / ".cache" / "ardupilot" / "ardupilot" / "build" / "sitl" / "bin" / "arducopter"
+
+
+def find_arducopter() -> Path | None:
+    for candidate in (os.environ.get("ARDUCOPTER"), str(CONVENTIONAL)):
+        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+            return Path(candidate)
+    return None
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(10.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+@contextmanager
+def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool = False):
+    """ArduPilot's own SITL copter (its physics), wiped, through sitl/run_arducopter.sh --udp:
+    yields the pymavlink/MAVSDK URL it sends MAVLink to."""
+    cmd = ["bash", str(ROOT / "sitl" / "run_arducopter.sh"), str(binary), "--udp", "--instance", str(instance),
+           "--wipe"] + (["--legacy"] if legacy else [])
+    env = {**os.environ, "SPARO_SITL_RUN_DIR": str(log_path.parent)}
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+        try:
+            yield 14550 + 10 * instance
+        finally:
+            _stop(proc)
+
+
+def read_all_params(port: int, timeout_s: float = 60.0) -> dict[str, tuple[float, int]]:
+    """Every parameter of the autopilot sending to udp 127.0.0.1:port: name -> (value, MAV type)."""
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250)
+    try:
+        m.wait_heartbeat(timeout=timeout_s)
+        m.mav.param_request_list_send(1, 1)
+        params: dict[str, tuple[float, int]] = {}
+        total = None
+        deadline = time.monotonic() + timeout_s
+        last = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - last < 5.0:
+            msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            params[msg.param_id] = (msg.param_value, msg.param_type)
+            total, last = msg.param_count, time.monotonic()
+            if total and len(params) >= total:
+                break
+        return params
+    finally:
+        m.close()
+
+
+def dry_run(binary: Path, mission: Path, log_dir: Path, timeout_s: float = 600.0) -> subprocess.CompletedProcess:
+    """`sparo-mission dry-run MISSION --vehicle arducopter`: the real flight code over our physics."""
+    exe = Path(sys.executable).parent / "sparo-mission"
+    return subprocess.run([str(exe), "dry-run", str(mission), "--vehicle", "arducopter", "--arducopter", str(binary),
+                           "--log-dir", str(log_dir)], cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+
+
+def run_on(url: str, mission: Path, log_dir: Path, timeout_s: float = 600.0) -> subprocess.CompletedProcess:
+    """`sparo-mission run MISSION --connect URL --configure-params` (a vehicle with its own physics)."""
+    exe = Path(sys.executable).parent / "sparo-mission"
+    return subprocess.run([str(exe), "run", str(mission), "--connect", url, "--configure-params",
+                           "--log-dir", str(log_dir)], cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)

@@ -1,0 +1,69 @@
+"""The parameters we rely on, against the real ArduCopter 4.8 binary's full list."""
+from __future__ import annotations
+
+import json
+import statistics
+from pathlib import Path
+
+from acsitl import ROOT, plain_sitl, read_all_params
+
+from sparo_mission.vehicle import required_params as rp
+
+SNAPSHOT = ROOT / "tests" / "data" / "arducopter-4.8-params.json"
+
+
+def test_every_required_name_and_value_on_the_real_binary_and_the_recorded_list(arducopter, tmp_path):
+    with plain_sitl(arducopter, tmp_path / "sitl.log") as port:
+        params = read_all_params(port)
+    assert len(params) > 1000, f"only {len(params)} parameters read"
+    values = {name: v for name, (v, _) in params.items()}
+    # the shipped file was loaded by run_arducopter.sh: every required row holds, in 4.8 units
+    assert rp.check_params(values, include_advisory=True) == []
+    for row in rp.table():
+        assert row.name in values, f"{row.name} does not exist on 4.8"
+        if row.legacy and row.legacy != row.name:
+            assert row.legacy not in values, f"{row.legacy} still exists on 4.8: is the legacy name right?"
+    # the recorded list (tests/data, used by CI without a binary) is still this binary's
+    recorded = json.loads(SNAPSHOT.read_text())["types"]
+    assert set(recorded) == set(params), sorted(set(recorded) ^ set(params))[:20]
+    assert {k: t for k, (_, t) in params.items()} == {k: int(t) for k, t in recorded.items()}
+
+
+def test_wiped_sitl_arms_and_hovers_as_steadily_as_ardupilots_defaults(arducopter, tmp_path):
+    """run_arducopter.sh --wipe: copter.parm loaded (no 'Accel calibration needed'), X model with
+    FRAME_TYPE 1, SITL's own 3S battery (no over-drive): it arms and hovers still."""
+    import os
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    with plain_sitl(arducopter, tmp_path / "sitl.log", instance=8) as port:
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=191)
+        m.wait_heartbeat(timeout=60)
+        for msg_id in (30, 32):
+            m.mav.command_long_send(1, 1, 511, 0, msg_id, 20000, 0, 0, 0, 0, 0)
+        m.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)          # GUIDED
+        import time
+        t0, armed = time.monotonic(), False
+        while time.monotonic() - t0 < 120 and not armed:
+            m.mav.heartbeat_send(18, 8, 0, 0, 4)
+            m.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
+            armed = bool(hb and hb.get_srcSystem() == 1 and hb.base_mode & 128)
+        assert armed, "a wiped SITL with run_arducopter.sh did not arm within 120 s"
+        m.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 2.0)         # take off to 2 m
+        rates, heights = [], []
+        t1 = time.monotonic()
+        while time.monotonic() - t1 < 20:
+            m.mav.heartbeat_send(18, 8, 0, 0, 4)
+            msg = m.recv_match(type=["ATTITUDE", "LOCAL_POSITION_NED"], blocking=True, timeout=1)
+            if msg is None or time.monotonic() - t1 < 10:
+                continue
+            if msg.get_type() == "ATTITUDE":
+                rates.append((msg.rollspeed, msg.pitchspeed))
+            else:
+                heights.append(-msg.z)
+        m.close()
+    std = max(statistics.pstdev(r[0] for r in rates), statistics.pstdev(r[1] for r in rates))
+    print(f"\nhover: roll/pitch rate std {std:.4f} rad/s, height {statistics.mean(heights):.2f} m")
+    assert std < 0.05, f"roll/pitch rates swing (std {std:.3f} rad/s): frame or battery wrong"
+    assert abs(statistics.mean(heights) - 2.0) < 0.15
