@@ -28,7 +28,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT.parent / "sitl"))
 
-from sparo_sim.json_backend import JsonBackend, backend_port  # noqa: E402
+from sparo_sim.json_backend import JsonBackend  # noqa: E402
+from sparo_sim.json_protocol import backend_port, free_instance  # noqa: E402
 from sparo_sim.physics import Physics  # noqa: E402
 
 MISSION_YAML = """\
@@ -40,15 +41,11 @@ targets:
 SITUATIONS = {"ground": ([1000] * 4, None), "flying": ([1700] * 4, None), "perched": ([1000] * 4, "branch-1")}
 
 
-def free_instance() -> int:
-    for n in range(60, 100):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            try:
-                probe.bind(("127.0.0.1", backend_port(n)))
-            except OSError:
-                continue
-            return n
-    raise SystemExit("no free port")
+def free_backend_instance() -> int:
+    n = free_instance(60, 100)
+    if n is None:
+        raise SystemExit("no free port")
+    return n
 
 
 def backend_cpu_s(pid: int) -> float:
@@ -59,7 +56,7 @@ def backend_cpu_s(pid: int) -> float:
 
 
 def over_udp(mission: Path, rate_hz: float, pwm, perched: str | None, seconds: float) -> tuple[float, float]:
-    n = free_instance()
+    n = free_backend_instance()
     cmd = [sys.executable, "-m", "sparo_sim.json_backend", str(mission), "--instance", str(n),
            "--physics-rate", str(rate_hz)] + (["--start-perched", perched] if perched else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import pytest
 
-from sparo_sim.json_backend import (SERVO_MAGIC_16, SERVO_MAGIC_32, JsonBackend, MotorModel, backend_port,
-                                    build_physics, format_reply, pack_servo_packet, parse_servo_packet,
-                                    rest_height_m)
+from sparo_sim.json_backend import JsonBackend, build_physics, rest_height_m
+from sparo_sim.json_protocol import (SERVO_MAGIC_16, SERVO_MAGIC_32, MotorModel, backend_port, format_reply,
+                                     free_instance, pack_servo_packet, parse_servo_packet)
 from sparo_sim.physics import Physics, SensorNoise
 from sparo_sim.rigid_body import GRAVITY_M_S2, quat_to_euler, quat_to_rotmat, rot_apply
 from sparo_sim.truth import TruthClient, free_udp_port
@@ -636,14 +636,10 @@ def test_closed_loop_over_the_wire_perch_dwell_yaw_open_detach(served):
 
 # ------------------------------------------------------------------------------ the process
 def _free_instance() -> int:
-    for n in range(40, 100):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            try:
-                probe.bind(("127.0.0.1", backend_port(n)))
-            except OSError:
-                continue
-            return n
-    pytest.skip("no free JSON backend port on loopback")
+    n = free_instance(40, 100)
+    if n is None:
+        pytest.skip("no free JSON backend port on loopback")
+    return n
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
