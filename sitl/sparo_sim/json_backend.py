@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import select
 import signal
 import socket
@@ -42,7 +41,6 @@ from sparo_sim.faults import Faults
 from sparo_sim.json_protocol import (
     MotorModel, Sanitizer, ServoPacket, backend_port, parse_servo_packet, sanitized_reply,
 )
-from sparo_sim.rigid_body import quat_to_euler
 
 log = logging.getLogger("sparo_sim.json_backend")
 
@@ -272,39 +270,21 @@ class JsonBackend:
         self.faults.add(spec, now_s=self.physics.time_s)
 
     def truth_state(self) -> dict:
+        from sparo_sim.truth import physics_truth
+
         ph = self.physics
         s = ph.state
-        g, b = ph.gripper, ph.battery
-        pos, vel = [float(v) for v in s.pos_ned_m], [float(v) for v in s.vel_ned_m_s]
-        roll, pitch, yaw = quat_to_euler(tuple(float(v) for v in s.quat_wxyz))
         return {
             "backend": "ardupilot-json",
             "time_s": self.timestamp_s, "physics_time_s": float(s.time_s),
-            "pos_ned_m": pos, "pos_enu_m": [pos[1], pos[0], -pos[2]],
-            "vel_ned_m_s": vel, "vel_enu_m_s": [vel[1], vel[0], -vel[2]],
-            "quat_wxyz": [float(v) for v in s.quat_wxyz],
-            "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw, "yaw_deg": math.degrees(yaw),
-            "omega_frd_rad_s": [float(v) for v in s.omega_frd_rad_s],
+            **physics_truth(ph),
             "specific_force_frd_m_s2": [float(v) for v in s.specific_force_frd_m_s2],
-            "tip_pos_ned_m": [float(v) for v in ph.tip_pos_ned_m],
-            "on_ground": bool(s.on_ground),
             "motor_thrust_n": [float(t) for t in ph.motors.thrust_n],
-            "gripper": {
-                "state": getattr(g.state, "value", str(g.state)), "contact_force_n": g.contact_force_n,
-                "winding_angle_rad": g.winding_angle_rad, "attached_target": g.attached_target,
-                "events": [_event_dict(e) for e in g.events[-50:]],
-            },
-            "battery": {"voltage_v": b.voltage_v, "current_a": b.current_a, "remaining_pct": b.remaining_pct,
-                        "consumed_mah": b.consumed_mah},
             "collisions": [vars(e) for e in ph.events[-50:]],
             "faults": self.faults.describe(),
             "json": self.stats.as_dict() | {"physics_rate_hz": self.physics_rate_hz,
                                             "address": list(self.address)},
         }
-
-
-def _event_dict(e) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in vars(e).items()}
 
 
 # --------------------------------------------------------------------------------- entry points

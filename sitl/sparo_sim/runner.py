@@ -8,7 +8,6 @@ call :meth:`Simulator.step` or :meth:`Simulator.run_for`, read :meth:`Simulator.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -16,7 +15,6 @@ from sparo_sim.autopilot import Autopilot, AutopilotOptions
 from sparo_sim.faults import Faults
 from sparo_sim.link import MavlinkLink
 from sparo_sim.params import NAMES_4_8, ParamTable
-from sparo_sim import modes
 
 LOOP_RATE_HZ = 400.0
 TRUTH_POLL_EVERY_STEPS = 4  # 100 Hz is plenty for a request/response side channel
@@ -144,31 +142,16 @@ class Simulator:
         self.faults.add(spec, now_s=self.physics.time_s)
 
     def truth_state(self) -> dict:
+        from sparo_sim.truth import physics_truth
+
         ph, ap = self.physics, self.autopilot
-        s = ph.state
-        g, b = ph.gripper, ph.battery
-        pos, vel = [float(v) for v in s.pos_ned_m], [float(v) for v in s.vel_ned_m_s]
-        roll, pitch, yaw = modes.quat_to_euler(tuple(s.quat_wxyz))
-        return {
-            "time_s": s.time_s,
-            "pos_ned_m": pos, "pos_enu_m": [pos[1], pos[0], -pos[2]],
-            "vel_ned_m_s": vel, "vel_enu_m_s": [vel[1], vel[0], -vel[2]],
-            "quat_wxyz": [float(v) for v in s.quat_wxyz],
-            "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw, "yaw_deg": math.degrees(yaw),
-            "omega_frd_rad_s": [float(v) for v in s.omega_frd_rad_s],
-            "tip_pos_ned_m": [float(v) for v in ph.tip_pos_ned_m],
-            "on_ground": bool(s.on_ground),
+        truth = {"time_s": ph.state.time_s, **physics_truth(ph)}
+        truth["battery"]["reported_voltage_v"] = ap.reported_voltage_v()
+        truth.update({
             "armed": ap.armed, "mode": ap.mode.name if ap.mode else None, "mode_number": ap.mode_number,
             "land_complete": ap.land_complete, "ekf_ready": ap.ekf_ready,
             "guided_submode": getattr(ap.mode, "submode", None),
             "motor_fractions": list(self.motor_fractions),
-            "gripper": {
-                "state": getattr(g.state, "value", str(g.state)), "contact_force_n": g.contact_force_n,
-                "winding_angle_rad": g.winding_angle_rad, "attached_target": g.attached_target,
-                "events": [dict(vars(e)) for e in g.events[-50:]],  # NaN values: the truth server nulls them
-            },
-            "battery": {"voltage_v": b.voltage_v, "current_a": b.current_a, "remaining_pct": b.remaining_pct,
-                        "consumed_mah": b.consumed_mah, "reported_voltage_v": ap.reported_voltage_v()},
             "failsafe": {"gcs": ap.gcs_failsafe.active, "battery_level": ap.battery_failsafe.level},
             "home_ned_m": list(ap.home_ned_m),
             "setpoints": ap.setpoint_stats(),
@@ -177,5 +160,5 @@ class Simulator:
             "link": None if self.link is None else {"packets_in": self.link.packets_in,
                                                     "packets_out": self.link.packets_out,
                                                     "peer": list(self.link.peer) if self.link.peer else None},
-        }
-
+        })
+        return truth

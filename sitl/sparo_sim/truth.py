@@ -41,6 +41,34 @@ def _json_safe(value):
     return value
 
 
+def physics_truth(ph) -> dict:
+    """What both simulators (our autopilot's runner and the ArduPilot JSON backend) report of their
+    physics: position and velocity in NED and ENU, attitude, body rates, gripper tip, ground contact,
+    gripper and battery. NaN values are nulled by the server on the way out."""
+    from sparo_sim.rigid_body import quat_to_euler
+
+    s = ph.state
+    g, b = ph.gripper, ph.battery
+    pos, vel = [float(v) for v in s.pos_ned_m], [float(v) for v in s.vel_ned_m_s]
+    roll, pitch, yaw = quat_to_euler(tuple(float(v) for v in s.quat_wxyz))
+    return {
+        "pos_ned_m": pos, "pos_enu_m": [pos[1], pos[0], -pos[2]],
+        "vel_ned_m_s": vel, "vel_enu_m_s": [vel[1], vel[0], -vel[2]],
+        "quat_wxyz": [float(v) for v in s.quat_wxyz],
+        "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw, "yaw_deg": math.degrees(yaw),
+        "omega_frd_rad_s": [float(v) for v in s.omega_frd_rad_s],
+        "tip_pos_ned_m": [float(v) for v in ph.tip_pos_ned_m],
+        "on_ground": bool(s.on_ground),
+        "gripper": {
+            "state": getattr(g.state, "value", str(g.state)), "contact_force_n": g.contact_force_n,
+            "winding_angle_rad": g.winding_angle_rad, "attached_target": g.attached_target,
+            "events": [dict(vars(e)) for e in g.events[-50:]],
+        },
+        "battery": {"voltage_v": b.voltage_v, "current_a": b.current_a, "remaining_pct": b.remaining_pct,
+                    "consumed_mah": b.consumed_mah},
+    }
+
+
 class TruthServer:
     def __init__(self, sim, host: str, port: int):
         self.sim = sim
