@@ -10,6 +10,9 @@ Behaviour follows ``shared/docs/mavsdk-ardupilot.md`` (measured on ArduCopter): 
 streams until the client asks; COMMAND_ACK to the sender for every COMMAND_LONG/INT; setpoints
 are silently ignored outside GUIDED; arming needs the estimator, which becomes ready
 ``ekf_ready_s`` after start (GPS 3D fix at 40 % of it).
+
+What it sends is built in :mod:`sparo_sim.mavlink_out`; the GUIDED setpoints it receives are decoded
+in :mod:`sparo_sim.guided_input`.
 """
 
 from __future__ import annotations
@@ -20,76 +23,20 @@ import sys
 import time
 from dataclasses import dataclass
 
-from sparo_sim import modes
+from sparo_sim import guided_input, mavlink_out, modes
 from sparo_sim._mavlink import mavlink
 from sparo_sim.failsafe import BatteryFailsafe, GcsFailsafe
 from sparo_sim.faults import Faults
 from sparo_sim.land_detector import LandDetector
 from sparo_sim.link import VEHICLE_COMPID, VEHICLE_SYSID
-from sparo_sim.params import GUID_OPTIONS_THRUST_AS_THRUST, ParamTable
-from sparo_sim.rigid_body import quat_to_euler
+from sparo_sim.mavlink_out import (DEFAULT_HOME_ALT_M, DEFAULT_HOME_LAT_DEG, DEFAULT_HOME_LON_DEG, DEFAULT_STREAMS_S,
+                                   EARTH_RADIUS_M, MIN_STREAM_INTERVAL_S, STREAMABLE)
+from sparo_sim.params import ParamTable
+
+S = mavlink
 
 # ArduPilot's "magic" value in COMPONENT_ARM_DISARM param2 that forces arming/disarming.
 FORCE_ARM_DISARM_MAGIC = 21196
-
-# CMAC, ArduPilot SITL's default home (Canberra Model Aircraft Club).
-DEFAULT_HOME_LAT_DEG = -35.363261
-DEFAULT_HOME_LON_DEG = 149.165230
-DEFAULT_HOME_ALT_M = 584.0
-EARTH_RADIUS_M = 6378137.0
-
-# ArduCopter 4.8.0-dev, FIRMWARE_VERSION_TYPE_DEV (0): (major << 24) | (minor << 16) | (patch << 8) | type
-FLIGHT_SW_VERSION = (4 << 24) | (8 << 16) | (0 << 8) | 0
-
-CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-
-# SYS_STATUS sensor bits.
-S = mavlink
-SENSORS_PRESENT = (S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL | S.MAV_SYS_STATUS_SENSOR_3D_MAG
-                   | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | S.MAV_SYS_STATUS_SENSOR_GPS
-                   | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-                   | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-                   | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-                   | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
-NEEDS_ESTIMATOR = S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_PREARM_CHECK
-
-EKF_FLAGS_READY = (S.EKF_ATTITUDE | S.EKF_VELOCITY_HORIZ | S.EKF_VELOCITY_VERT | S.EKF_POS_HORIZ_REL
-                   | S.EKF_POS_HORIZ_ABS | S.EKF_POS_VERT_ABS | S.EKF_PRED_POS_HORIZ_REL | S.EKF_PRED_POS_HORIZ_ABS)
-EKF_FLAGS_ALIGNING = S.EKF_ATTITUDE | S.EKF_VELOCITY_VERT | S.EKF_POS_VERT_ABS | S.EKF_CONST_POS_MODE
-
-# SET_POSITION_TARGET_LOCAL_NED type_mask bits (ArduCopter GCS_MAVLink_Copter.cpp).
-POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0b111, 0b111000, 0b111000000
-FORCE_SET, YAW_IGNORE, YAW_RATE_IGNORE = 512, 1024, 2048
-# SET_ATTITUDE_TARGET type_mask bits.
-ATT_ROLL_RATE_IGNORE, ATT_PITCH_RATE_IGNORE, ATT_YAW_RATE_IGNORE = 1, 2, 4
-ATT_THROTTLE_IGNORE, ATT_ATTITUDE_IGNORE = 64, 128
-
-# Messages the vehicle can stream (SET_MESSAGE_INTERVAL) or send once (REQUEST_MESSAGE).
-STREAMABLE = {
-    S.MAVLINK_MSG_ID_HEARTBEAT, S.MAVLINK_MSG_ID_SYS_STATUS, S.MAVLINK_MSG_ID_SYSTEM_TIME,
-    S.MAVLINK_MSG_ID_GPS_RAW_INT, S.MAVLINK_MSG_ID_ATTITUDE, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-    S.MAVLINK_MSG_ID_LOCAL_POSITION_NED, S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, S.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
-    S.MAVLINK_MSG_ID_RC_CHANNELS, S.MAVLINK_MSG_ID_VFR_HUD, S.MAVLINK_MSG_ID_BATTERY_STATUS,
-    S.MAVLINK_MSG_ID_AUTOPILOT_VERSION, S.MAVLINK_MSG_ID_HOME_POSITION, S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    S.MAVLINK_MSG_ID_EKF_STATUS_REPORT, S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
-    S.MAVLINK_MSG_ID_RAW_IMU, S.MAVLINK_MSG_ID_SCALED_IMU, S.MAVLINK_MSG_ID_HIGHRES_IMU,
-}
-# --stream-default: what a ground station would typically ask for (interval s).
-DEFAULT_STREAMS_S = {
-    S.MAVLINK_MSG_ID_SYS_STATUS: 0.5, S.MAVLINK_MSG_ID_GPS_RAW_INT: 0.5, S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
-    S.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5, S.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0, S.MAVLINK_MSG_ID_HOME_POSITION: 1.0,
-    S.MAVLINK_MSG_ID_ATTITUDE: 0.05, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.05,
-    S.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.05, S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.05,
-    S.MAVLINK_MSG_ID_VFR_HUD: 0.25,
-}
-MIN_STREAM_INTERVAL_S = 1.0 / 400.0  # the main loop rate
 
 MODE_DISPLAY = {modes.BRAKE: "Brake", modes.RTL: "RTL", modes.LAND: "Land", modes.AUTO: "Auto"}
 
@@ -313,8 +260,7 @@ class Autopilot:
             print(f"sparo-sim: {kind} not handled: {exc!r}", file=sys.stderr, flush=True)
 
     def _for_us(self, msg) -> bool:
-        target = getattr(msg, "target_system", 0)
-        return target in (0, VEHICLE_SYSID)
+        return guided_input.for_us(msg)
 
     def on_heartbeat(self, msg) -> None:
         if msg.get_srcSystem() != VEHICLE_SYSID or msg.get_srcComponent() != VEHICLE_COMPID:
@@ -416,90 +362,11 @@ class Autopilot:
 
     def on_set_position_target_local_ned(self, msg) -> None:
         self.count_setpoint()
-        if not self._for_us(msg) or not isinstance(self.mode, modes.GuidedMode):
-            return  # silently ignored outside GUIDED (no ACK: these are not commands)
-        if isinstance(self.mode, modes.GuidedNoGpsMode):
-            return
-        if not all(math.isfinite(v) for v in (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.afx, msg.afy,
-                                              msg.afz, msg.yaw, msg.yaw_rate)):
-            return  # non-finite targets are dropped: the simulation must not be flown into NaN
-        frame = msg.coordinate_frame
-        mask = msg.type_mask
-        if frame not in (S.MAV_FRAME_LOCAL_NED, S.MAV_FRAME_LOCAL_OFFSET_NED, S.MAV_FRAME_BODY_NED,
-                         S.MAV_FRAME_BODY_OFFSET_NED):
-            self.mode.init()  # "input is not valid so stop"
-            return
-        pos_ignore = mask & POS_IGNORE == POS_IGNORE
-        vel_ignore = mask & VEL_IGNORE == VEL_IGNORE
-        acc_ignore = mask & ACC_IGNORE == ACC_IGNORE
-        if mask & FORCE_SET and not acc_ignore:
-            return  # force inputs are not supported
-        body = frame in (S.MAV_FRAME_BODY_NED, S.MAV_FRAME_BODY_OFFSET_NED)
-        yaw_now = modes.yaw_of(self.state.quat_wxyz)
-
-        def rotate(v):
-            if not body:
-                return v
-            c, s = math.cos(yaw_now), math.sin(yaw_now)
-            return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
-
-        pos = vel = acc = (0.0, 0.0, 0.0)
-        if not pos_ignore:
-            pos = rotate((msg.x, msg.y, msg.z))
-            if frame != S.MAV_FRAME_LOCAL_NED:
-                cur = self.state.pos_ned_m
-                pos = (pos[0] + cur[0], pos[1] + cur[1], pos[2] + cur[2])
-        if not vel_ignore:
-            vel = rotate((msg.vx, msg.vy, msg.vz))
-        if not acc_ignore:
-            acc = rotate((msg.afx, msg.afy, msg.afz))
-        yaw = None
-        if not mask & YAW_IGNORE:
-            yaw = msg.yaw + (yaw_now if body else 0.0)
-        yaw_rate = None if mask & YAW_RATE_IGNORE else msg.yaw_rate
-        g = self.mode
-        if not pos_ignore and not vel_ignore:
-            g.set_posvelaccel(pos, vel, acc, yaw, yaw_rate)
-        elif pos_ignore and not vel_ignore:
-            g.start_velaccel(vel, acc, yaw, yaw_rate)
-        elif pos_ignore and vel_ignore and not acc_ignore:
-            g.set_accel(acc, yaw, yaw_rate)
-        elif not pos_ignore and vel_ignore and acc_ignore:
-            g.set_destination(pos, yaw, yaw_rate)
-        else:
-            g.init()
+        guided_input.apply_position_target(self, msg)
 
     def on_set_attitude_target(self, msg) -> None:
         self.count_setpoint()
-        if not self._for_us(msg) or not isinstance(self.mode, modes.GuidedMode):
-            return
-        mask = msg.type_mask
-        if not all(math.isfinite(v) for v in (*msg.q, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate,
-                                              msg.thrust)):
-            return
-        if mask & ATT_THROTTLE_IGNORE:
-            return  # ArduCopter needs the thrust field
-        use_thrust = int(self.params["GUID_OPTIONS"]) & GUID_OPTIONS_THRUST_AS_THRUST
-        thrust = msg.thrust
-        climb_rate = None
-        thrust_fraction = None
-        if use_thrust:
-            thrust_fraction = max(-1.0, min(1.0, thrust))
-        else:
-            thrust = max(0.0, min(1.0, thrust))
-            if thrust == 0.5:
-                climb_rate = 0.0
-            elif thrust > 0.5:
-                climb_rate = (thrust - 0.5) * 2.0 * self.params["WP_SPD_UP"]
-            else:
-                climb_rate = (thrust - 0.5) * 2.0 * self.params["WP_SPD_DN"]
-        rates = (0.0 if mask & ATT_ROLL_RATE_IGNORE else msg.body_roll_rate,
-                 0.0 if mask & ATT_PITCH_RATE_IGNORE else msg.body_pitch_rate,
-                 0.0 if mask & ATT_YAW_RATE_IGNORE else msg.body_yaw_rate)
-        quat = None if mask & ATT_ATTITUDE_IGNORE else tuple(msg.q)
-        if quat is not None and abs(sum(c * c for c in quat) - 1.0) > 0.1:
-            return  # not a unit quaternion
-        self.mode.set_angle(quat, rates, climb_rate, thrust_fraction)
+        guided_input.apply_attitude_target(self, msg)
 
     def on_timesync(self, msg) -> None:
         if msg.tc1 == 0:
@@ -575,10 +442,10 @@ class Autopilot:
         if msg is not None:
             self.send(msg)
 
-    # --- message builders ---
-    def time_boot_ms(self) -> int:
-        return int(self.now_s * 1000.0) & 0xFFFFFFFF
+    def build(self, msg_id: int):
+        return mavlink_out.build_message(self, msg_id)
 
+    # ------------------------------------------------------------------ battery as reported
     def reported_voltage_v(self) -> float:
         v = self.battery.voltage_v
         if self.faults.battery_low(self.now_s) and self.params["BATT_LOW_VOLT"] > 0:
@@ -588,123 +455,3 @@ class Autopilot:
     def reported_remaining_pct(self) -> float:
         r = self.battery.remaining_pct
         return min(r, 10.0) if self.faults.battery_low(self.now_s) else r
-
-    def global_position(self, pos_ned):
-        lat0 = math.radians(self.options.home_lat_deg)
-        lat = self.options.home_lat_deg + math.degrees(pos_ned[0] / EARTH_RADIUS_M)
-        lon = self.options.home_lon_deg + math.degrees(pos_ned[1] / (EARTH_RADIUS_M * math.cos(lat0)))
-        alt = self.options.home_alt_m - pos_ned[2]
-        return lat, lon, alt
-
-    def landed_state(self) -> int:
-        if self.land_complete:
-            return S.MAV_LANDED_STATE_ON_GROUND
-        if self.mode.is_landing:
-            return S.MAV_LANDED_STATE_LANDING
-        if self.mode.is_taking_off():
-            return S.MAV_LANDED_STATE_TAKEOFF
-        return S.MAV_LANDED_STATE_IN_AIR
-
-    def build(self, msg_id: int):
-        st = self.state
-        m = mavlink
-        if msg_id == S.MAVLINK_MSG_ID_HEARTBEAT:
-            self.send_heartbeat()
-            return None
-        if msg_id == S.MAVLINK_MSG_ID_SYS_STATUS:
-            health = SENSORS_PRESENT if self.ekf_ready else SENSORS_PRESENT & ~NEEDS_ESTIMATOR
-            if self.prearm_failure() is not None:
-                health &= ~S.MAV_SYS_STATUS_PREARM_CHECK
-            b = self.battery
-            return m.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 200,
-                                                int(self.reported_voltage_v() * 1000), int(b.current_a * 100),
-                                                int(self.reported_remaining_pct()), 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        if msg_id == S.MAVLINK_MSG_ID_SYSTEM_TIME:
-            return m.MAVLink_system_time_message(0, self.time_boot_ms())
-        if msg_id == S.MAVLINK_MSG_ID_ATTITUDE:
-            roll, pitch, yaw = quat_to_euler(tuple(st.quat_wxyz))
-            w = st.omega_frd_rad_s
-            return m.MAVLink_attitude_message(self.time_boot_ms(), roll, pitch, yaw, w[0], w[1], w[2])
-        if msg_id == S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            q, w = st.quat_wxyz, st.omega_frd_rad_s
-            return m.MAVLink_attitude_quaternion_message(self.time_boot_ms(), q[0], q[1], q[2], q[3],
-                                                         w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0])
-        if msg_id == S.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            if not self.ekf_ready:
-                return None  # ArduPilot has no local position before the EKF origin is set
-            p, v = st.pos_ned_m, st.vel_ned_m_s
-            return m.MAVLink_local_position_ned_message(self.time_boot_ms(), p[0], p[1], p[2], v[0], v[1], v[2])
-        if msg_id == S.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            lat, lon, alt = self.global_position(st.pos_ned_m)
-            v = st.vel_ned_m_s
-            hdg = int(math.degrees(quat_to_euler(tuple(st.quat_wxyz))[2]) % 360.0 * 100) % 36000
-            rel_alt_mm = int((self.home_ned_m[2] - st.pos_ned_m[2]) * 1000)
-            return m.MAVLink_global_position_int_message(self.time_boot_ms(), int(lat * 1e7), int(lon * 1e7),
-                                                         int(alt * 1000), rel_alt_mm, int(v[0] * 100),
-                                                         int(v[1] * 100), int(v[2] * 100), hdg)
-        if msg_id == S.MAVLINK_MSG_ID_GPS_RAW_INT:
-            lat, lon, alt = self.global_position(st.pos_ned_m)
-            v = st.vel_ned_m_s
-            fix = S.GPS_FIX_TYPE_3D_FIX if self.gps_fix else S.GPS_FIX_TYPE_NO_FIX
-            cog = int(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000
-            return m.MAVLink_gps_raw_int_message(int(self.now_s * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
-                                                 int(alt * 1000), 121, 200, int(math.hypot(v[0], v[1]) * 100),
-                                                 cog, 10 if self.gps_fix else 0, int(alt * 1000), 300, 500, 100, 0, 0)
-        if msg_id == S.MAVLINK_MSG_ID_BATTERY_STATUS:
-            b = self.battery
-            cells = [int(self.reported_voltage_v() * 1000)] + [65535] * 9
-            return m.MAVLink_battery_status_message(0, S.MAV_BATTERY_FUNCTION_ALL, S.MAV_BATTERY_TYPE_LIPO, 32767,
-                                                    cells, int(b.current_a * 100), int(b.consumed_mah), -1,
-                                                    int(self.reported_remaining_pct()), 0, 0, [0, 0, 0, 0], 0, 0)
-        if msg_id == S.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return m.MAVLink_autopilot_version_message(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
-                                                       [0] * 8, 0x1209, 0x5741, 0x53504152, [0] * 18)
-        if msg_id == S.MAVLINK_MSG_ID_HOME_POSITION:
-            if not self.home_set:
-                return None  # ArduPilot has nothing to send until the EKF origin / home is set
-            lat, lon, alt = self.global_position(self.home_ned_m)
-            h = self.home_ned_m
-            return m.MAVLink_home_position_message(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), h[0], h[1], h[2],
-                                                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.now_s * 1e6))
-        if msg_id == S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return m.MAVLink_extended_sys_state_message(S.MAV_VTOL_STATE_UNDEFINED, self.landed_state())
-        if msg_id == S.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
-            flags = EKF_FLAGS_READY if self.ekf_ready else EKF_FLAGS_ALIGNING
-            return m.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0, 0.0)
-        if msg_id == S.MAVLINK_MSG_ID_VFR_HUD:
-            v = st.vel_ned_m_s
-            heading = int(math.degrees(quat_to_euler(tuple(st.quat_wxyz))[2]) % 360.0)
-            throttle = int(100 * sum(self.last_motor_fractions) / max(len(self.last_motor_fractions), 1))
-            _, _, alt = self.global_position(st.pos_ned_m)
-            return m.MAVLink_vfr_hud_message(math.hypot(v[0], v[1]), math.hypot(v[0], v[1]), heading, throttle,
-                                             alt, -v[2])
-        if msg_id == S.MAVLINK_MSG_ID_RC_CHANNELS:
-            return m.MAVLink_rc_channels_message(self.time_boot_ms(), 0, *([65535] * 18), 255)
-        if msg_id == S.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
-            from sparo_sim.motors import thrust_fraction_to_pwm
-            pwm = [int(thrust_fraction_to_pwm(f)) if self.armed else 1000 for f in self.last_motor_fractions]
-            pwm = (pwm + [0] * 16)[:16]
-            return m.MAVLink_servo_output_raw_message(int(self.now_s * 1e6) & 0xFFFFFFFF, 0, *pwm)
-        if msg_id in (S.MAVLINK_MSG_ID_RAW_IMU, S.MAVLINK_MSG_ID_SCALED_IMU):
-            # ArduPilot's units: accel in mG, gyro in mrad/s (the accelerometer reads specific force).
-            f, w = st.specific_force_frd_m_s2, st.omega_frd_rad_s
-            acc = [int(round(v / 9.80665 * 1000.0)) for v in f]
-            gyr = [int(round(v * 1000.0)) for v in w]
-            if msg_id == S.MAVLINK_MSG_ID_RAW_IMU:
-                return m.MAVLink_raw_imu_message(int(self.now_s * 1e6), *acc, *gyr, 0, 0, 0, 0, 2500)
-            return m.MAVLink_scaled_imu_message(self.time_boot_ms(), *acc, *gyr, 0, 0, 0, 2500)
-        if msg_id == S.MAVLINK_MSG_ID_HIGHRES_IMU:
-            f, w = st.specific_force_frd_m_s2, st.omega_frd_rad_s
-            _, _, alt = self.global_position(st.pos_ned_m)
-            return m.MAVLink_highres_imu_message(int(self.now_s * 1e6), *map(float, f), *map(float, w), 0.0, 0.0, 0.0,
-                                                 1013.25, 0.0, alt, 25.0, 0b1000111111111, 0)
-        if msg_id == S.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
-            t = self.last_target
-            if t is None or t.pos_ned_m is None:
-                return None
-            v = t.vel_ned_m_s or (0.0, 0.0, 0.0)
-            a = t.accel_ned_m_s2 or (0.0, 0.0, 0.0)
-            return m.MAVLink_position_target_local_ned_message(
-                self.time_boot_ms(), S.MAV_FRAME_LOCAL_NED, 0, *t.pos_ned_m, *v, *a, t.yaw_rad or 0.0,
-                t.yaw_rate_rad_s or 0.0)
-        return None
