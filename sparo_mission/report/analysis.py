@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from sparo_mission.report.logreader import FlightData
+from sparo_mission.stats import percentile
 
 
 @dataclass
@@ -114,11 +115,12 @@ def key_numbers(data: FlightData) -> dict[str, Any]:
         out["setpoint_period_p99_ms"] = _ms(stats.get("period_p99_s"))
         out["setpoints_sent"] = stats.get("sent")
     elif len(data.setpoints) > 2:
+        # no stream_stats (an older or cut-off log): the same nearest-rank percentiles from the log's times
         dt = np.diff(data.setpoints.t)
-        dt = dt[dt > 0]
-        if dt.size:
-            out["setpoint_period_p50_ms"] = round(1e3 * float(np.percentile(dt, 50)), 2)
-            out["setpoint_period_p99_ms"] = round(1e3 * float(np.percentile(dt, 99)), 2)
+        periods = sorted(float(x) for x in dt[dt > 0])
+        if periods:
+            out["setpoint_period_p50_ms"] = round(1e3 * percentile(periods, 0.50), 2)
+            out["setpoint_period_p99_ms"] = round(1e3 * percentile(periods, 0.99), 2)
         out["setpoints_sent"] = len(data.setpoints)
     rms = tracking_rms_m(data, "approach")
     if rms is not None:

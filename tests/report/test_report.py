@@ -156,3 +156,14 @@ def test_anchor_and_cone_from_the_mission_file_the_log_names(tmp_path):
     assert anchor.p_m == tuple(default.targets[0].anchor_m)
     assert cone_angle_deg(data, math.degrees(mission.planner.cone_angle_rad))[0] == pytest.approx(
         math.degrees(default.planner.cone_angle_rad))
+
+
+def test_setpoint_periods_from_the_log_when_it_has_no_stream_stats(tmp_path):
+    import json
+
+    log = tmp_path / "flight.jsonl"
+    times = [0.01 * i for i in range(100)] + [1.01]                   # 99 periods of 10 ms, one of 20 ms
+    log.write_text("\n".join(json.dumps({"t": t, "kind": "setpoint", "p": [0, 0, 1]}) for t in times) + "\n")
+    k = key_numbers(load_log(log))
+    assert k["setpoint_period_p50_ms"] == pytest.approx(10.0) and k["setpoint_period_p99_ms"] == pytest.approx(10.0)
+    assert k["setpoints_sent"] == 101
