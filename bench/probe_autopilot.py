@@ -55,6 +55,7 @@ class Probe:
         self.mode = -1
         self.armed = False
         self.heartbeats = True
+        self.last_heartbeat_s = math.nan
         self.texts: list[str] = []
         self._stop = threading.Event()
         self._rx = threading.Thread(target=self._receive, daemon=True)
@@ -86,6 +87,7 @@ class Probe:
         while not self._stop.is_set():
             if self.heartbeats:
                 self.mav.mav.heartbeat_send(18, 8, 0, 0, 4)     # ONBOARD_CONTROLLER, INVALID autopilot
+                self.last_heartbeat_s = time.monotonic()
             time.sleep(1.0)
 
     def close(self) -> None:
@@ -123,17 +125,23 @@ class Probe:
 
     # -- procedures -------------------------------------------------------------------------------
     def arm_and_take_off(self, alt_m: float = 2.0) -> dict:
-        self.set_mode(GUIDED)
-        self.until(lambda: self.mode == GUIDED, 10, "GUIDED")
-        t_arm = time.monotonic()
-        deadline = t_arm + 60
-        while not self.armed:          # the estimator may still be settling: retry
+        deadline = time.monotonic() + 120
+        while self.mode != GUIDED:      # GUIDED needs a position estimate: retry while it converges
+            self.set_mode(GUIDED)
+            time.sleep(1.0)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no GUIDED: {self.texts[-3:]}")
+        while not self.armed:           # the estimator may still be settling: retry
             self.command(400, 1)
             time.sleep(1.0)
             if time.monotonic() > deadline:
                 raise TimeoutError(f"not armable: {self.texts[-3:]}")
         t_armed = time.monotonic()
         self.command(22, 0, 0, 0, 0, 0, 0, alt_m)
+        while self.height < 0.1 and time.monotonic() - t_armed < 6.0:   # refused while the arming settles?
+            time.sleep(0.05)
+        if self.height < 0.1:
+            raise TimeoutError(f"NAV_TAKEOFF did not lift off in 6 s: {self.texts[-3:]}")
         peak = 0.0
         t_reach = t_settled = None
         while time.monotonic() - t_armed < 30:
@@ -200,11 +208,12 @@ class Probe:
         self.hold_here()
         time.sleep(2.0)
         self.heartbeats = False
-        t0 = time.monotonic()
-        to_land = self.until(lambda: self.mode == LAND, 15, "GCS failsafe LAND")
+        time.sleep(0.05)                # a heartbeat being sent right now
+        self.until(lambda: self.mode == LAND, 15, "GCS failsafe LAND")
+        to_land = time.monotonic() - self.last_heartbeat_s
         self.heartbeats = True
         self.until(lambda: not self.armed, 60, "landed and disarmed")
-        return {"silence_to_land_s": to_land}
+        return {"last_heartbeat_to_land_s": to_land}
 
 
 def start_vehicle(vehicle: str, mission: Path, workdir: Path, arducopter: str | None):

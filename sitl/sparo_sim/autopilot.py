@@ -62,6 +62,7 @@ class Autopilot:
         self.state = None
         self.battery = None
         self.armed = False
+        self.armed_at_s = -1e9
         self.land_complete = True
         self.home_ned_m = (0.0, 0.0, 0.0)  # home = local (EKF) origin until re-set at arming
         self.home_set = False
@@ -193,6 +194,7 @@ class Autopilot:
                 self.send_text(S.MAV_SEVERITY_CRITICAL, f"Arm: {name} mode not armable")
                 return S.MAV_RESULT_FAILED
         self.armed = True
+        self.armed_at_s = self.now_s
         self.land_complete = True
         self.landed_idle_s = 0.0
         self.land_detector.reset()
@@ -204,6 +206,15 @@ class Autopilot:
             self.send_message_id(S.MAVLINK_MSG_ID_HOME_POSITION)
         self.send_text(S.MAV_SEVERITY_INFO, "Arming motors")
         return S.MAV_RESULT_ACCEPTED
+
+    # ArduCopter (AP_Arming_Copter, ARMING_DELAY_SEC): in modes with automatic throttle the motors
+    # stay at spin-arm for 2 s after arming, so nobody is hit by a vehicle that leaps at once.
+    ARMING_DELAY_S = 2.0
+
+    @property
+    def in_arming_delay(self) -> bool:
+        return (self.armed and not self.mode.has_manual_throttle
+                and self.now_s - self.armed_at_s < self.ARMING_DELAY_S)
 
     def disarm(self, reason: str, forced: bool = False) -> int:
         if not self.armed:

@@ -9,7 +9,7 @@ AP_MotorsMatrix), re-derived here in SI units:
     z acceleration --PID 0.5/1.0 on (target - measured) accel [per 1000 cm/s^2]--> throttle + hover
     roll/pitch/yaw target --input shaping (input_tc 0.15 s, accel limits)--> attitude target + rate ff
     attitude error (quaternion) --sqrt_controller P 4.5 (accel-limited), yaw error clamp--> body rates
-    body-rate PID (roll/pitch 0.135/0.135/0.0036, yaw 0.18/0.018) --> normalised roll/pitch/yaw
+    body-rate PID (roll/pitch 0.135/0.135/0.0036, yaw 0.3/0.02 as SITL's copter.parm) --> normalised roll/pitch/yaw
     quad-X mixer: roll/pitch first, yaw limited to the headroom left (>= MOT_YAW_HEADROOM 0.2),
     then the throttle adjusted into the remaining range (output_armed_stabilizing)
 
@@ -239,8 +239,10 @@ class ControllerParams:
     rate_rp_d: float = 0.0036
     rate_rp_imax: float = 0.5
     rate_rp_filt_hz: float = 20.0           # FLTT / FLTD
-    rate_yaw_p: float = 0.18                # ATC_RAT_YAW_P
-    rate_yaw_i: float = 0.018
+    # ATC_RAT_YAW_P / _I: ArduCopter's firmware defaults are 0.18 / 0.018, but its SITL loads
+    # copter.parm (0.3 / 0.02), and the JSON-SITL flights we compare with fly those
+    rate_yaw_p: float = 0.3
+    rate_yaw_i: float = 0.02
     rate_yaw_imax: float = 0.5
     rate_yaw_filt_e_hz: float = 2.5         # ATC_RAT_YAW_FLTE
     # AP_MotorsMatrix

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from sparo_sim.controller import ControlTarget, sqrt_controller
+from sparo_sim.path_shaping import Axis, PathShaper
 from sparo_sim.rigid_body import GRAVITY_M_S2, quat_from_euler, quat_to_euler, wrap_pi
 
 Vec3 = tuple[float, float, float]
@@ -213,12 +214,35 @@ class LoiterMode(Mode):
         return self.hold_target(self.hold_pos, self.yaw_rad)
 
 
-class BrakeMode(LoiterMode):
-    """Decelerate at BRAKE_MODE_DECEL_RATE, then hold where the vehicle stopped; not armable."""
+class BrakeMode(Mode):
+    """ArduCopter's BRAKE (mode_brake.cpp): the horizontal velocity shaped to zero from the
+    vehicle's own (NE_init_controller, input_vel_accel_NE at BRAKE_MODE_DECEL_RATE 7.5 m/s^2 and
+    PSC_JERK_NE), climb rate 0; the position target follows the shaped velocity, so the vehicle
+    holds where it ends. Not armable. Measured on 4.8 SITL: from 1.95 m/s in 1.66 m."""
 
     number, name = BRAKE, "BRAKE"
     allows_arming = False
-    decel_m_s2 = BRAKE_DECEL_M_S2
+    requires_position = True
+
+    def init(self) -> bool:
+        s = self.ap.state
+        jerk = self.ap.params["PSC_JERK_NE"]
+        self.axes = [Axis(vel_min=-1e3, vel_max=1e3, accel_min=-BRAKE_DECEL_M_S2, accel_max=BRAKE_DECEL_M_S2,
+                          jerk_max=jerk) for _ in range(2)]
+        for ax, p, v in zip(self.axes, s.pos_ned_m[:2], s.vel_ned_m_s[:2]):
+            ax.reset(float(p), float(v))
+        self.hold_down_m = float(s.pos_ned_m[2])
+        self.yaw_rad = yaw_of(s.quat_wxyz)
+        return True
+
+    def run(self, dt_s):
+        if not self.ap.armed or self.ap.land_complete:
+            return self.ground_idle()
+        for ax in self.axes:
+            ax.step_velocity(0.0, 0.0, dt_s)
+        n, e = self.axes
+        return ControlTarget(pos_ned_m=(n.pos, e.pos, self.hold_down_m), vel_ned_m_s=(n.vel, e.vel, 0.0),
+                             accel_ned_m_s2=(n.accel, e.accel, 0.0), yaw_rad=self.yaw_rad)
 
 
 class LandMode(Mode):
@@ -361,7 +385,13 @@ class GuidedMode(Mode):
         self._set_yaw(yaw_rad, yaw_rate_rad_s)
 
     def set_posvelaccel(self, pos: Vec3, vel: Vec3, accel: Vec3, yaw_rad=None, yaw_rate_rad_s=None) -> None:
-        self._start(self.POSVELACCEL)
+        if getattr(self, "submode", None) != self.POSVELACCEL:
+            self._start(self.POSVELACCEL)
+            # posvelaccel_control_start: the controller's desired state starts at the vehicle's
+            s = self.ap.state
+            self.shaper = PathShaper.from_params(self.ap.params)
+            self.shaper.reset(s.pos_ned_m, s.vel_ned_m_s)
+        self.update_time_s = self.ap.now_s
         self.ref_pos, self.vel_target, self.accel_target = list(pos), list(vel), list(accel)
         self._set_yaw(yaw_rad, yaw_rate_rad_s)
 
@@ -387,10 +417,11 @@ class GuidedMode(Mode):
         if not self.ap.armed or not self.ap.land_complete or goal_down_m >= s.pos_ned_m[2]:
             return False
         self._start(self.TAKEOFF)
-        self.ref = KinematicReference.at(s.pos_ned_m)
         self.goal = (s.pos_ned_m[0], s.pos_ned_m[1], goal_down_m)
         self.takeoff_complete = False
-        self.ap.set_land_complete(False)
+        self.takeoff_started_s = self.ap.now_s
+        self.takeoff_throttle = 0.0
+        self.shaper = None          # the climb's desired state, from lift-off on
         return True
 
     # --- run ---
@@ -420,9 +451,14 @@ class GuidedMode(Mode):
         # Propagate the target along its own kinematics between messages, as ArduCopter's
         # input_pos_vel_accel does with the targets it is given.
         vel = self.ref_vel if self.submode == self.ACCEL else self.vel_target
+        if self.submode == self.POSVELACCEL:
+            # the desired state AC_PosControl tracks: shaped towards the target (path_shaping.py)
+            desired = self.shaper.step(self.ref_pos, vel, self.accel_target, dt_s)
         for i in range(3):
             self.ref_pos[i] += vel[i] * dt_s + 0.5 * self.accel_target[i] * dt_s * dt_s
             vel[i] += self.accel_target[i] * dt_s
+        if self.submode == self.POSVELACCEL:
+            return self._target(*desired, dt_s)
         return self._target(tuple(self.ref_pos), tuple(vel), tuple(self.accel_target), dt_s)
 
     def _run_velaccel(self, dt_s: float) -> ControlTarget:
@@ -464,15 +500,31 @@ class GuidedMode(Mode):
                              yaw_rad=self.yaw_rad, yaw_rate_rad_s=self.yaw_rate_rad_s)
 
     def run_takeoff(self, dt_s):
-        if not self.ap.armed:
+        """ArduCopter's auto takeoff (takeoff.cpp _AutoTakeoff::run), measured on 4.8 SITL: the
+        motors wait out the arming delay (2 s) and spool up (MOT_SPOOL_TIME); on the ground the
+        throttle then slews up at 1/TKOFF_SLEW_TIME per second until the vehicle moves (climb
+        rate above 10 % of WP_SPD_UP) or the throttle reaches TKOFF_THR_MAX; then the climb to the
+        takeoff altitude is the position controller's, shaped (WP_SPD_UP, WP_ACC_Z, PSC_JERK_D).
+        Measured: arm to 1.85 m of a 2 m takeoff 4.1 s, no overshoot."""
+        ap, p, s = self.ap, self.ap.params, self.ap.state
+        if not ap.armed:
             return self.ground_idle()
-        pos, vel = self.ref.step_towards(self.goal, dt_s, **self.wp_limits())
-        if not self.takeoff_complete and abs(self.ap.state.pos_ned_m[2] - self.goal[2]) < TAKEOFF_REACHED_M:
+        level = level_attitude(self.yaw_rad)
+        if ap.in_arming_delay or ap.now_s - max(self.takeoff_started_s, ap.armed_at_s + ap.ARMING_DELAY_S) \
+                < p["MOT_SPOOL_TIME"]:
+            return self.ground_idle()
+        if self.shaper is None:
+            self.takeoff_throttle = min(1.0, self.takeoff_throttle + dt_s / max(p["TKOFF_SLEW_TIME"], 0.01))
+            climbing = -s.vel_ned_m_s[2] >= 0.1 * p["WP_SPD_UP"]
+            if not (climbing or self.takeoff_throttle >= min(p["TKOFF_THR_MAX"], 0.9)):
+                return ControlTarget(attitude_quat_wxyz=level, thrust_fraction=self.takeoff_throttle)
+            ap.set_land_complete(False)
+            self.shaper = PathShaper.from_params(p)
+            self.shaper.reset(s.pos_ned_m, (0.0, 0.0, float(s.vel_ned_m_s[2])))
+        if not self.takeoff_complete and abs(s.pos_ned_m[2] - self.goal[2]) < TAKEOFF_REACHED_M:
             self.takeoff_complete = True
-        # The shaped acceleration is fed forward, as ArduCopter's takeoff does (input_pos_vel_accel_z
-        # on the kinematic target): without it the vehicle lagged the reference by ~0.3 s on the
-        # climb and overshot a 1.5 m takeoff by ~0.27 m.
-        return self._target(pos, vel, tuple(self.ref.accel), dt_s)
+        pos, vel, accel = self.shaper.step(self.goal, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), dt_s)
+        return self._target((self.goal[0], self.goal[1], pos[2]), (0.0, 0.0, vel[2]), (0.0, 0.0, accel[2]), dt_s)
 
     def run_angle(self, dt_s):
         if self.timed_out():

@@ -62,6 +62,9 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              doc="m above home for the return leg (legacy cm)"),
     ParamDef("RTL_LOIT_TIME", "RTL_LOIT_TIME", 5000, INT32, doc="ms loiter above home before the RTL descent"),
     ParamDef("DISARM_DELAY", "DISARM_DELAY", 10, INT8, doc="s landed with throttle low before auto-disarm"),
+    ParamDef("MOT_SPOOL_TIME", "MOT_SPOOL_TIME", 0.5, doc="s from ground idle to full throttle range"),
+    ParamDef("TKOFF_SLEW_TIME", "TKOFF_SLEW_TIME", 2.0, doc="s for the takeoff throttle to slew from 0 to 1"),
+    ParamDef("TKOFF_THR_MAX", "TKOFF_THR_MAX", 0.9, doc="takeoff throttle that counts as lifted off"),
     # 4.8: the attitude controller's ATC_ANGLE_MAX, a float in degrees; up to 4.6 ANGLE_MAX (cdeg)
     ParamDef("ATC_ANGLE_MAX", "ANGLE_MAX", 30.0, REAL32, legacy_scale=100.0, legacy_wire_type=INT16,
              doc="deg maximum lean angle (legacy cdeg)"),

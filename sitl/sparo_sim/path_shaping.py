@@ -77,6 +77,18 @@ class Axis:
         self.vel += self.accel * dt_s
         self._shape(pos_cmd, vel_cmd, accel_cmd, dt_s)
 
+    def step_velocity(self, vel_cmd: float, accel_cmd: float, dt_s: float) -> None:
+        """input_vel_accel: propagate, then shape the acceleration towards a velocity target only
+        (shape_vel_accel: sqrt controller on the velocity error, P = jerk / accel)."""
+        self.pos += self.vel * dt_s + 0.5 * self.accel * dt_s * dt_s
+        self.vel += self.accel * dt_s
+        vel_error = vel_cmd - self.vel
+        accel_lim = self.accel_max if vel_error > 0.0 else -self.accel_min
+        accel_target = sqrt_controller(vel_error, self.jerk_max / accel_lim, self.jerk_max, dt_s)
+        accel_target = max(self.accel_min, min(self.accel_max, accel_target)) + accel_cmd
+        step = self.jerk_max * dt_s
+        self.accel += max(-step, min(step, accel_target - self.accel))
+
     def _shape(self, pos_cmd: float, vel_cmd: float, accel_cmd: float, dt_s: float) -> None:
         pos_error = pos_cmd - self.pos
         accel_lim = -self.accel_min if pos_error > 0.0 else self.accel_max

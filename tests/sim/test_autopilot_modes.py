@@ -23,7 +23,7 @@ def take_off(sim: Simulator, alt_m: float = 2.0) -> None:
     assert ap.set_mode(modes.GUIDED)
     assert ap.arm(forced=False) == 0
     assert ap.mode.do_user_takeoff(alt_m)
-    sim.run_for(4.0)
+    sim.run_for(6.0)          # arming delay 2 s, spool-up and throttle slew ~1 s, climb ~1.5 s (as 4.8)
     assert ap.armed and not ap.land_complete
 
 
@@ -64,10 +64,14 @@ def test_body_rate_target_stops_after_guid_timeout(mission_path):
     take_off(sim)
     ap = sim.autopilot
     fly(sim, 1.0, lambda: ap.mode.set_angle(None, (0.0, 0.0, 0.5), 0.0, None))
-    assert abs(sim.physics.state.omega_frd_rad_s[2] - 0.5) < 0.05
-    sim.run_for(2.5)
-    assert abs(sim.physics.state.omega_frd_rad_s[2] - 0.5) < 0.05  # still yawing: inside GUID_TIMEOUT
+    # the yaw rate overshoots and settles (ArduCopter 4.8 too: 45 deg/s commanded peaked at 75)
+    rates = []
+    fly(sim, 2.0, lambda: (ap.mode.set_angle(None, (0.0, 0.0, 0.5), 0.0, None),
+                           rates.append(sim.physics.state.omega_frd_rad_s[2])))
+    assert abs(sum(rates) / len(rates) - 0.5) < 0.05 and abs(rates[-1] - 0.5) < 0.05
     sim.run_for(2.0)
+    assert abs(sim.physics.state.omega_frd_rad_s[2] - 0.5) < 0.05  # still yawing: inside GUID_TIMEOUT (3 s)
+    sim.run_for(2.5)
     assert abs(sim.physics.state.omega_frd_rad_s[2]) < 0.05  # levelled and stopped
     assert ap.armed and abs(sim.physics.state.pos_ned_m[2] + 2.0) < 0.3
 
@@ -79,11 +83,12 @@ def test_brake_stops_a_fast_vehicle_and_holds(mission_path):
     fly(sim, 3.0, lambda: ap.mode.start_velaccel((3.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
     assert sim.physics.state.vel_ned_m_s[0] > 2.5
     north_at_brake = sim.physics.state.pos_ned_m[0]
+    ap.params.set("PSC_JERK_NE", 10.0)    # as sparo-arducopter.parm; read when BRAKE starts
     assert ap.set_mode(modes.BRAKE)
-    sim.run_for(2.5)
+    sim.run_for(3.5)
     st = sim.physics.state
     assert abs(st.vel_ned_m_s[0]) < 0.3
-    assert st.pos_ned_m[0] - north_at_brake < 2.5  # 3 m/s: ~0.6 m at 7.5 m/s/s, plus the attitude lag
+    assert st.pos_ned_m[0] - north_at_brake < 4.0  # 3 m/s: ~3.9 m with the jerk-limited shaper (jerk 10)
     held = st.pos_ned_m[0]
     sim.run_for(3.0)
     assert abs(sim.physics.state.pos_ned_m[0] - held) < 0.2
@@ -128,12 +133,18 @@ def test_takeoff_does_not_overshoot_the_takeoff_height(mission_path):
     sim.run_for(0.05)
     assert ap.set_mode(modes.GUIDED) and ap.arm(forced=False) == 0
     assert ap.mode.do_user_takeoff(1.5)
-    peak_m = 0.0
-    for _ in range(60):
+    peak_m, reached_s = 0.0, None
+    for i in range(80):
         sim.run_for(0.1)
-        peak_m = max(peak_m, ap.home_ned_m[2] - sim.physics.state.pos_ned_m[2])
-    assert 1.45 < peak_m < 1.5 + 0.17
+        height = ap.home_ned_m[2] - sim.physics.state.pos_ned_m[2]
+        peak_m = max(peak_m, height)
+        if reached_s is None and height >= 1.35:
+            reached_s = (i + 1) * 0.1
+    assert 1.45 < peak_m < 1.5 + 0.1
     assert abs(ap.home_ned_m[2] - sim.physics.state.pos_ned_m[2] - 1.5) < 0.05
+    # ArduCopter 4.8 (bench/probe_autopilot.py): arming delay 2 s, spool-up 0.5 s, throttle slew
+    # to lift-off, then the shaped climb: arm to 1.85 m of a 2 m takeoff 4.1 s
+    assert 4.0 < reached_s < 5.5, reached_s
 
 
 def test_land_completes_soon_after_touchdown_even_with_rate_integrators_wound_up(mission_path):
@@ -161,11 +172,11 @@ def test_land_completes_soon_after_touchdown_even_with_rate_integrators_wound_up
 
 
 def test_battery_failsafe_low_triggers_rtl(mission_path):
-    sim = make_sim(mission_path, faults=["lowbatt@6"])
+    sim = make_sim(mission_path, faults=["lowbatt@7"])
     ap = sim.autopilot
     ap.params.set("BATT_FS_LOW_ACT", 2)  # RTL
     take_off(sim)
-    sim.run_for(2.0 + ap.params["BATT_LOW_TIMER"] - 0.5)
+    sim.run_for(1.0 + ap.params["BATT_LOW_TIMER"] - 0.5)
     assert ap.mode.name == "GUIDED"  # below BATT_LOW_VOLT, but not for BATT_LOW_TIMER yet
     sim.run_for(1.0)
     assert ap.mode.name == "RTL"
@@ -241,31 +252,47 @@ def cruise_north(sim: Simulator, speed_m_s: float, seconds: float) -> float:
     return peak
 
 
-def test_brake_stopping_distance_from_3_3_m_s(mission_path):
-    """BRAKE from 3.4 m/s in level cruise. The floor is the lean limit: ATC_ANGLE_MAX 30 deg gives at
-    most g tan 30 = 5.7 m/s^2, i.e. 1.0 m with an instant tilt; the attitude shaping (input_tc
-    0.15 s) adds ~0.2 s at full speed. The ramp's deceleration is fed forward and limited to what
-    the lean angle allows (before: 2.4 m, the velocity loop lagging a ramp it could not follow,
-    then a slow tail)."""
-    sim = make_sim(mission_path)
-    take_off(sim)
-    cruise_north(sim, 3.4, 5.0)
+def _brake_from(sim: Simulator, speed_m_s: float) -> tuple[float, float, float]:
+    """Cruise north at speed_m_s, BRAKE; (speed at the switch, stopping distance, time to < 0.05 m/s)."""
+    cruise_north(sim, speed_m_s, 5.0)
     st = sim.physics.state
     v0, north0 = st.vel_ned_m_s[0], st.pos_ned_m[0]
-    assert 3.3 < v0 < 3.5
     assert sim.autopilot.set_mode(modes.BRAKE)
     furthest, stopped_s = north0, None
-    for i in range(int(3.0 * 400)):
+    for i in range(int(8.0 * 400)):
         sim.step()
         s = sim.physics.state
         furthest = max(furthest, s.pos_ned_m[0])
         if stopped_s is None and s.vel_ned_m_s[0] < 0.05:
             stopped_s = (i + 1) / 400
-    distance_m = furthest - north0
-    floor_m = v0 * v0 / (2.0 * modes.GRAVITY_M_S2 * math.tan(math.radians(30.0)))
-    assert floor_m < distance_m < 1.9, distance_m     # measured 1.77 m (before: 2.41 m)
-    assert stopped_s is not None and stopped_s < 1.1  # measured 0.9 s (before: 1.6 s)
     assert abs(sim.physics.state.pos_ned_m[0] - furthest) < 0.15 and abs(sim.physics.state.pos_ned_m[2] + 2.0) < 0.3
+    return v0, furthest - north0, stopped_s
+
+
+def test_brake_stops_as_arducopter_4_8_does_with_our_jerk_limit(mission_path):
+    """BRAKE is input_vel_accel_NE(0) from the vehicle's own velocity at 7.5 m/s^2 and PSC_JERK_NE
+    (mode_brake.cpp). Measured on 4.8 SITL over the same physics with sparo-arducopter.parm
+    (PSC_JERK_NE 10): from 1.95 m/s in 1.66 m, 1.37 s (bench/results/autopilot_probe.md)."""
+    sim = make_sim(mission_path)
+    sim.autopilot.params.set("PSC_JERK_NE", 10.0)
+    take_off(sim)
+    v0, distance_m, stopped_s = _brake_from(sim, 2.0)
+    assert 1.9 < v0 < 2.05
+    assert distance_m == pytest.approx(1.66 * (v0 / 1.95) ** 2, rel=0.15), distance_m
+    # the shaped velocity's exponential tail (1/k_v = accel / jerk = 0.75 s): below 0.05 m/s only
+    # after ~3 s here, 1.37 s on 4.8 (README: what still differs)
+    assert stopped_s < 3.6, stopped_s
+
+
+def test_brake_from_3_4_m_s_at_arducopters_default_jerk_takes_five_metres(mission_path):
+    """The open question of the first landing: ArduCopter's default PSC_JERK_NE (5 m/s^3) makes
+    BRAKE soft - the shaper needs 1.5 s just to reach its deceleration - so from 3.4 m/s the
+    vehicle stops only after ~5 m (the first emulator stopped in 1.8 m). Why we set 10."""
+    sim = make_sim(mission_path)
+    take_off(sim)
+    v0, distance_m, _ = _brake_from(sim, 3.4)
+    assert 3.3 < v0 < 3.5
+    assert 4.5 < distance_m < 5.9, distance_m
 
 
 @pytest.mark.parametrize("speed_m_s", [1.0, 3.0])
