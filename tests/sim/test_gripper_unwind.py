@@ -12,6 +12,7 @@ import math
 
 from sparo_sim.controller import ControlTarget, CopterController
 from sparo_sim.gripper import GripperState
+from sparo_sim.perch_contact import lateral_offset
 from sparo_sim.physics import Physics
 from sparo_sim.rigid_body import quat_to_euler, quat_to_rotmat, wrap_pi
 
@@ -123,7 +124,7 @@ def test_open_claws_keep_the_target_between_them_but_let_go_downwards():
                                                                  thrust_fraction=PRESS * hover)))
         r = quat_to_rotmat(ph.body.quat_wxyz)
         z_b = (r[2], r[5], r[8])
-        _, lateral = ph._lateral_offset(tgt, tuple(float(v) for v in ph.tip_pos_ned_m), z_b)
+        _, lateral = lateral_offset(tgt, tuple(float(v) for v in ph.tip_pos_ned_m), z_b)
         assert lateral < g.params.capture_half_width_m + 0.01
         assert g.holder_held
     # descend away from the target (below hover): the claws slide off along body z, the holder is free
