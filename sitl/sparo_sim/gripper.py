@@ -10,8 +10,9 @@ States and transitions (paper Fig. 4, plus the transient CLOSING of the 44 ms sn
     OPEN    --claws slid off the target (release_time_s)-->         OPEN      (event "released")
 
 Physics tells the gripper, every step, about the nearest target (:class:`TipContact`); the gripper
-decides. It never moves the vehicle itself: :class:`sparo_sim.physics.Physics` turns ``attached``
-into a point constraint at the tip (a free bearing about body z: force, no yaw torque) and applies
+decides. It never moves the vehicle itself: the physics step's perch contact
+(:class:`sparo_sim.perch_contact.PerchContact`) turns ``attached`` into the attachment constraint (the
+palm centre held on the target's axis; a free bearing about body z: force, no yaw torque) and applies
 ``cable_torque_nm`` about body z.
 
 Closure (paper II-A, IV-A). The activation surface is the top of the gripper around the tip: a contact
