@@ -20,6 +20,7 @@ from sparo_sim import json_backend
 from sparo_sim.faults import Faults, FaultSpecError
 from sparo_sim.link import parse_host_port
 from sparo_sim.params import NAMES_4_8, NAMES_LEGACY
+from sparo_sim.estimate import DEFAULT_RMS_M
 from sparo_sim.runner import SimConfig, Simulator
 
 DEFAULT_UDP_OUT = "127.0.0.1:14540"
@@ -44,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated estimator ready (arming allowed) after S s (default 5)")
     p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
     p.add_argument("--seed", type=int, default=0, metavar="N")
+    p.add_argument("--estimate-error", type=float, default=DEFAULT_RMS_M, metavar="M",
+                   help=f"RMS of the autopilot's position-estimate error [m] (default {DEFAULT_RMS_M:g}, "
+                        "as ArduCopter's EKF3 over this physics; 0: fly on the truth)")
     p.add_argument("--events-log", metavar="FILE",
                    help="append the gripper's and collisions' events as JSON lines (sim and wall time)")
     p.add_argument("--param-names", choices=(NAMES_4_8, NAMES_LEGACY), default=NAMES_4_8,
@@ -86,7 +90,8 @@ def main(argv=None) -> int:
                        payload_kg=args.payload_kg, wind_ned_m_s=wind, faults=args.fault,
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
                        stream_default=args.stream_default,
-                       origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log)
+                       origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log,
+                       estimate_error_m=max(0.0, args.estimate_error))
     try:
         sim = Simulator(config)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:

@@ -38,6 +38,9 @@ class SimConfig:
     # same frame as the ArduPilot JSON backend's. "ground": the ground at z = 0 (before 2026-12-13).
     origin: str = "vehicle"
     events_log: str | None = None  # JSON Lines of gripper/collision events (sparo_sim.event_log)
+    # RMS [m] of the autopilot's position-estimate error (sparo_sim.estimate; 0: flies on the truth).
+    # The command line uses the value measured on ArduCopter 4.8's EKF3, in-process tests the truth.
+    estimate_error_m: float = 0.0
 
 
 def controller_params(params: ParamTable):
@@ -92,13 +95,16 @@ class Simulator:
         if config.events_log:
             from sparo_sim.event_log import EventLog
             self.events = EventLog(self.physics, config.events_log)
+        from sparo_sim.estimate import EstimateError
+        self.estimate = EstimateError(config.estimate_error_m, seed=config.seed)
         self.steps = 0
         self.motor_fractions = (0.0,) * len(self.physics.frame.motors)
 
     # ------------------------------------------------------------------ one tick
     def step(self) -> None:
         ap, ph = self.autopilot, self.physics
-        state = ph.state
+        self.estimate.step(self.dt_s)
+        state = self.estimate.apply(ph.state)     # the autopilot flies on its estimate, not the truth
         ph.gripper.fault_no_close = self.faults.gripper_no_close
         ph.gripper.fault_no_open = self.faults.gripper_no_open
         ap.handle_io(state, ph.battery)

@@ -205,8 +205,11 @@ class FakeVehicle:
             if math.hypot(self.p[0] - b[0], self.p[1] - b[1]) < 0.1 and self.p[2] + self.tip_z > bottom \
                     and self.p[2] + self.tip_z < b[2] + 0.1:
                 # pushing up into it: a position target above, or (the final ascent) thrust >= hover
-                pushing = (isinstance(self.sp, PositionTarget) and self.sp.p_m[2] + self.tip_z > bottom + 0.01) \
-                    or (isinstance(self.sp, RateThrustTarget) and self.sp.thrust_n >= self.hover_n)
+                # SPARO closes on impact: arriving upward (as the real claws do at >= 9 N), or
+                # pushing up into it (a position target above, or thrust >= hover)
+                pushing = (self.v[2] > 0.05
+                           or (isinstance(self.sp, PositionTarget) and self.sp.p_m[2] + self.tip_z > bottom + 0.01)
+                           or (isinstance(self.sp, RateThrustTarget) and self.sp.thrust_n >= self.hover_n))
                 self.p[2] = bottom - self.tip_z
                 self.v = [0.0, 0.0, 0.0]
                 if pushing and self.gripper_closes and self.gripper == "open" and self.wound_rad == 0.0:
