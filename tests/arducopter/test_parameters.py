@@ -41,16 +41,25 @@ def test_wiped_sitl_arms_and_hovers_as_steadily_as_ardupilots_defaults(arducopte
         m.wait_heartbeat(timeout=60)
         for msg_id in (30, 32):
             m.mav.command_long_send(1, 1, 511, 0, msg_id, 20000, 0, 0, 0, 0, 0)
-        m.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)          # GUIDED
         import time
-        t0, armed = time.monotonic(), False
+        t0, armed, mode = time.monotonic(), False, -1
         while time.monotonic() - t0 < 120 and not armed:
             m.mav.heartbeat_send(18, 8, 0, 0, 4)
+            if mode != 4:   # GUIDED, until the heartbeat shows it (an early change does not stick)
+                m.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)
             m.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
             hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
-            armed = bool(hb and hb.get_srcSystem() == 1 and hb.base_mode & 128)
+            if hb and hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1:
+                armed, mode = bool(hb.base_mode & 128), hb.custom_mode
         assert armed, "a wiped SITL with run_arducopter.sh did not arm within 120 s"
-        m.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 2.0)         # take off to 2 m
+        t_arm = time.monotonic()
+        climbing = False
+        while not climbing and time.monotonic() - t_arm < 30:          # take off to 2 m (retried:
+            m.mav.heartbeat_send(18, 8, 0, 0, 4)                         # refused while arming settles)
+            m.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 2.0)
+            pos = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=2)
+            climbing = bool(pos and -pos.z > 0.3)
+        assert climbing, "NAV_TAKEOFF did not lift off"
         rates, heights = [], []
         t1 = time.monotonic()
         while time.monotonic() - t1 < 20:
