@@ -79,11 +79,13 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
 
     log_dir = Path(log_dir) if log_dir is not None else default_log_dir()
     log_dir.mkdir(parents=True, exist_ok=True)
-    log = FlightLog(log_dir / "flight.jsonl")
+    loop = asyncio.get_running_loop()
+    # the executor's clock (the loop's: time.monotonic() in flight), so that `t` and t0_monotonic_s
+    # are on the same clock as the phases' times and the telemetry stamps
+    log = FlightLog(log_dir / "flight.jsonl", clock=loop.time)
     own_planner = planner is None
     own_port = port is None
     server = None
-    loop = asyncio.get_running_loop()
     signals_installed: list[int] = []
     ex = None
     code = ExitCode.FAILED_IN_FLIGHT

@@ -66,6 +66,14 @@ LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartb
 BATTERY_LOW_FOR_S = 2.0
 
 
+def _loop_clock() -> Callable[[], float]:
+    """The running loop's clock (readable from the watchdog thread too); time.monotonic outside one."""
+    try:
+        return asyncio.get_running_loop().time
+    except RuntimeError:
+        return time.monotonic
+
+
 @dataclass
 class _Item:
     state: str | None          # the state that produced it (None: from outside, always valid)
@@ -213,6 +221,9 @@ class Executor:
                  watchdog_thread: bool = True, configure_parameters: bool = False,
                  observer: Any = None, on_end: Callable[[], None] | None = None):
         self.mission = mission
+        # One clock for the streamer, the watchdog, the monitors and the phases (base.now_s): the
+        # event loop's, which is time.monotonic() in flight and a test's fast-forwarded time.
+        self.clock = _loop_clock()
         self.port = port
         self.log = log
         self.planner = planner
@@ -228,11 +239,12 @@ class Executor:
         self.on_end = on_end
         self.data = MissionData()
         self.last_abort: dict[str, Any] | None = None
-        self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log)
+        self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log, clock=self.clock)
         self.watchdog = Watchdog(self.streamer, port, setpoint_timeout_s=mission.safety.setpoint_timeout_s,
                                  stall_limit_s=mission.safety.stream_stall_limit_s,
                                  hold_setpoint=self._hold_setpoint, attached=self.attached,
-                                 on_fire=self._on_watchdog, log=log, use_thread=watchdog_thread)
+                                 on_fire=self._on_watchdog, log=log, use_thread=watchdog_thread,
+                                 clock=self.clock)
         self.model = MissionModel(self)
         self.machine = table.build(self.model, on_exception=self._on_machine_error)
         for name in self.machine.get_nested_state_names():
@@ -528,7 +540,7 @@ class Executor:
             if self.port.state.link_ok:
                 lost_since = None
                 continue
-            now = time.monotonic()
+            now = self.clock()
             lost_since = lost_since or now
             if now - lost_since >= LINK_LOST_AFTER_S and not self._pilot_has_control:
                 self.event("link_lost", state=self.model.state)
@@ -543,7 +555,7 @@ class Executor:
             if self._expected is None or math.isnan(pct) or pct >= limit:
                 low_since = None
                 continue
-            now = time.monotonic()
+            now = self.clock()
             low_since = low_since or now
             if now - low_since >= BATTERY_LOW_FOR_S:
                 self.event("battery_low", battery_pct=pct, limit_pct=limit)

@@ -144,6 +144,23 @@ class SafetySettings:
 
 
 @dataclass(frozen=True)
+class PhaseTimeouts:
+    """How long phases wait for the vehicle before they give up [s] (not mission-file keys: what
+    ArduCopter needs, with margin; tests shorten them). The takeoff, ready and opening limits are
+    in SafetySettings and ReleaseSettings."""
+
+    retreat_extra_s: float = 10.0             # retreat: the travel time + this to reach the safe point
+    detach_stuck_s: float = 8.0               # detach: the travel time + this to get the tip clear, else held
+    detach_settle_s: float = 5.0              # detach: ... and this to settle at the goal before replanning
+    land_extra_s: float = 20.0                # land: descent at LAND_SPEED + this (touchdown, land detector,
+                                              # auto-disarm: a few seconds; margin)
+    rtl_extra_s: float = 30.0                 # ... and this more when returning to launch first
+    hold_settle_s: float = 3.0                # abort in flight: wait this long for the hold to settle
+    arm_settle_s: float = 2.0                 # abort on the ground: a cancelled arm may still complete
+    link_wait_s: float = 10.0                 # link lost: wait this long for it to come back
+
+
+@dataclass(frozen=True)
 class Mission:
     name: str
     vehicle: VehicleLimits
@@ -155,6 +172,7 @@ class Mission:
     start_m: tuple[float, float, float]
     targets: tuple[Target, ...]
     obstacles: tuple[Obstacle, ...] = ()
+    timeouts: PhaseTimeouts = field(default_factory=PhaseTimeouts)
     source: str = ""                          # file it was read from
 
     def z_gate_m(self, target: Target) -> float:

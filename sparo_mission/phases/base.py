@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -86,7 +85,9 @@ class PhaseContext(Protocol):
 
 # ------------------------------------------------------------------------------------- helpers
 def now_s() -> float:
-    return time.monotonic()
+    """The event loop's clock [s]. In flight that is time.monotonic() (asyncio's own clock); a test
+    that fast-forwards the loop (looptime) moves phases, monitors and the fake vehicle together."""
+    return asyncio.get_running_loop().time()
 
 
 async def wait_for(ctx: PhaseContext, predicate: Callable[[VehicleState], bool],

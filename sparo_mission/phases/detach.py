@@ -9,10 +9,8 @@ from sparo_mission.phases.base import PhaseContext, PhaseResult, linear_move, no
 
 DESCENT_SPEED_M_S = 0.3
 CLEAR_TOLERANCE_M = 0.15
-STUCK_TIMEOUT_S = 8.0
 ARRIVED_M = 0.10
 SETTLED_M_S = 0.10
-SETTLE_TIMEOUT_S = 5.0
 
 
 async def run(ctx: PhaseContext) -> PhaseResult:
@@ -23,7 +21,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     source, travel_s = linear_move(st.p_m, goal, DESCENT_SPEED_M_S, st.yaw_rad)
     ctx.stream(source)
     clear_z = a[2] - m.release.detach_descent_m + CLEAR_TOLERANCE_M
-    ok = await wait_for(ctx, lambda s: tip_m(ctx, s)[2] < clear_z, travel_s + STUCK_TIMEOUT_S)
+    ok = await wait_for(ctx, lambda s: tip_m(ctx, s)[2] < clear_z, travel_s + m.timeouts.detach_stuck_s)
     if not ok:
         data.outcome, data.reason = "failed", "detach: still attached after the descent"
         # back up against the target and hang there rather than pull on it
@@ -33,6 +31,6 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     # the next approach plans from the state we are in: let the descent finish and settle first,
     # so the plan starts where the vehicle really is (a moving start costs tracking error)
     await wait_for(ctx, lambda s: norm(sub(s.p_m, goal)) < ARRIVED_M and norm(s.v_m_s) < SETTLED_M_S,
-                   travel_s + SETTLE_TIMEOUT_S)
+                   travel_s + m.timeouts.detach_settle_s)
     ctx.event("detached", target=target.name, tip_z_m=tip_m(ctx)[2])
     return PhaseResult("clear")

@@ -13,15 +13,12 @@ from sparo_mission.phases.base import (
 )
 from sparo_mission.phases.land import land_and_wait
 
-HOLD_SETTLE_S = 3.0
 SETTLED_M_S = 0.2
 STAY_RAMP_S = 1.0
 STAY_DROP_M = 0.10        # as the perch confirm: sag is normal, falling is not
-LINK_WAIT_S = 10.0
 
 
 ON_GROUND_M = 0.15        # below this (and not in air) the vehicle is on the ground: disarm
-ARM_SETTLE_S = 2.0        # an arm command cancelled by the abort may still complete: watch this long
 
 
 def on_ground(ctx: PhaseContext) -> bool:
@@ -32,12 +29,13 @@ def on_ground(ctx: PhaseContext) -> bool:
 async def _disarm_on_ground(ctx: PhaseContext) -> None:
     """Disarm, and keep watching briefly: the abort may have cancelled an arm() that the
     autopilot still carries out a moment later."""
+    settle_s = ctx.mission.timeouts.arm_settle_s
     async for t in ticks():
         if ctx.state.armed and on_ground(ctx):
             await ctx.port.disarm()
-        if t >= ARM_SETTLE_S and not ctx.state.armed:
+        if t >= settle_s and not ctx.state.armed:
             return
-        if t >= 3 * ARM_SETTLE_S:
+        if t >= 3 * settle_s:
             return
 
 
@@ -57,7 +55,7 @@ async def hold_land(ctx: PhaseContext) -> PhaseResult:
         ctx.expect_modes("GUIDED", "BRAKE")
         ctx.stop_stream()
         await ctx.port.hold()                             # BRAKE
-    await wait_for(ctx, lambda s: norm(s.v_m_s) < SETTLED_M_S, HOLD_SETTLE_S)
+    await wait_for(ctx, lambda s: norm(s.v_m_s) < SETTLED_M_S, ctx.mission.timeouts.hold_settle_s)
     rtl = ctx.mission.safety.abort_in_flight == "rtl"
     if not await land_and_wait(ctx, rtl=rtl):
         ctx.data.outcome = "failed"
@@ -98,6 +96,6 @@ async def pilot(ctx: PhaseContext) -> PhaseResult:
 
 async def lost(ctx: PhaseContext) -> PhaseResult:
     ctx.stop_stream()
-    back = await wait_for(ctx, lambda s: s.link_ok, LINK_WAIT_S)
+    back = await wait_for(ctx, lambda s: s.link_ok, ctx.mission.timeouts.link_wait_s)
     ctx.event("link_back" if back else "link_not_back", mode=ctx.state.mode)
     return PhaseResult("ended")

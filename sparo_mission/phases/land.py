@@ -10,7 +10,6 @@ from __future__ import annotations
 from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, ticks
 
 LAND_SPEED_M_S = 0.5      # ArduCopter LAND_SPEED default; used only for the timeout
-EXTRA_S = 20.0            # touchdown, land detector (~1 s), auto-disarm: a few seconds; margin
 TOUCHDOWN_M = 0.10
 STILL_M_S = 0.10
 
@@ -22,7 +21,8 @@ async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
         await ctx.port.return_to_launch()
     else:
         await ctx.port.land()
-    timeout_s = max(ctx.state.p_m[2], 0.0) / LAND_SPEED_M_S + EXTRA_S + (30.0 if rtl else 0.0)
+    limits = ctx.mission.timeouts
+    timeout_s = max(ctx.state.p_m[2], 0.0) / LAND_SPEED_M_S + limits.land_extra_s + (limits.rtl_extra_s if rtl else 0.0)
     deadline_s = now_s() + timeout_s
     touched_down_s = None
     async for _ in ticks():

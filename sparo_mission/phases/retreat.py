@@ -19,5 +19,5 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     source, travel_s = linear_move(st.p_m, goal, RETREAT_SPEED_M_S, st.yaw_rad)
     ctx.stream(source)
     ok = await wait_for(ctx, lambda s: norm(sub(s.p_m, goal)) < ARRIVED_M and norm(s.v_m_s) < SETTLED_M_S,
-                        travel_s + 10.0)
+                        travel_s + m.timeouts.retreat_extra_s)
     return PhaseResult("retreated") if ok else PhaseResult("failed", "retreat: did not reach the safe point")

@@ -21,7 +21,8 @@ from sparo_mission.status.view import StatusView
 PROGRESS_STATES = ("approach", "perch")     # states that track the planned trajectory
 
 
-def executor_snapshot(ex: Any, clock: Callable[[], float] = time.monotonic) -> dict[str, Any]:
+def executor_snapshot(ex: Any, clock: Callable[[], float] | None = None) -> dict[str, Any]:
+    clock = clock or getattr(ex, "clock", time.monotonic)
     try:
         snap: dict[str, Any] = dict(ex.status())
     except Exception:  # noqa: BLE001 - the status line must never take the mission down

@@ -15,23 +15,18 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from fake_vehicle import FakePlanner, FakeVehicle, fast_mission  # noqa: E402
+from helpers.fake_vehicle import FakePlanner, FakeVehicle, fast_mission
+from helpers.flights import NOMINAL, flight_log
 
-from sparo_mission import cli, flight, simulated_vehicle  # noqa: E402
-from sparo_mission.control import client  # noqa: E402
-from sparo_mission.control.client import request  # noqa: E402
-from sparo_mission.mission import default_mission_path  # noqa: E402
-from sparo_mission.types import ExitCode  # noqa: E402
-
-NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
+from sparo_mission import cli, flight, simulated_vehicle
+from sparo_mission.control import client
+from sparo_mission.control.client import request
+from sparo_mission.mission import default_mission_path
+from sparo_mission.types import ExitCode
 
 
 @pytest.fixture(autouse=True)
-def private_runtime(tmp_path, monkeypatch):
-    d = tmp_path / "xdg"
-    d.mkdir(mode=0o700)
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(d))
+def no_arducopter(private_runtime, monkeypatch):
     monkeypatch.delenv("ARDUCOPTER", raising=False)
 
 
@@ -180,6 +175,7 @@ def test_the_script_starts_arducopter_model_json_on_the_port_we_connect_to(tmp_p
     assert "sparo-arducopter.parm" in sitl
 
 
+@pytest.mark.realtime   # a real subprocess (and, failing, the real MAVSDK link)
 async def test_dry_run_arducopter_starts_the_script_and_flies_with_generous_timeouts(monkeypatch, tmp_path):
     exe = _executable(tmp_path / "arducopter")
     record = tmp_path / "script-args.txt"
@@ -208,6 +204,7 @@ async def test_dry_run_arducopter_starts_the_script_and_flies_with_generous_time
     assert any("ArduCopter SITL" in x for x in lines) and any("~40 s" in x for x in lines)
 
 
+@pytest.mark.realtime   # a real subprocess (and, failing, the real MAVSDK link)
 async def test_dry_run_arducopter_script_failing_at_once_is_exit_3_with_its_reason(tmp_path):
     exe = _executable(tmp_path / "arducopter")
     script = tmp_path / "failing.sh"
@@ -283,7 +280,6 @@ async def test_a_report_failure_is_one_warning_and_never_the_exit_code(monkeypat
 
 async def test_a_broken_status_observer_never_takes_the_flight_down(tmp_path):
     from sparo_mission.execution.executor import Executor
-    from sparo_mission.log.flightlog import FlightLog
 
     class Broken:
         def __init__(self):
@@ -299,7 +295,7 @@ async def test_a_broken_status_observer_never_takes_the_flight_down(tmp_path):
 
     mission = fast_mission()
     vehicle = FakeVehicle(mission)
-    log = FlightLog(tmp_path / "flight.jsonl")
+    log = flight_log(tmp_path / "flight.jsonl")
     obs = Broken()
     ex = Executor(mission, vehicle, log, FakePlanner(mission), connect_url="fake://", watchdog_thread=False,
                   observer=obs)

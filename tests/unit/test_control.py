@@ -11,11 +11,7 @@ from sparo_mission.control.client import request
 from sparo_mission.control.server import ControlError, ControlServer, runtime_dir
 
 
-@pytest.fixture(autouse=True)
-def private_runtime(tmp_path, monkeypatch):
-    d = tmp_path / "xdg"
-    d.mkdir(mode=0o700)
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(d))
+pytestmark = pytest.mark.usefixtures("private_runtime")
 
 
 async def test_status_and_abort_round_trip_and_permissions():

@@ -1,31 +1,24 @@
 """The mission machine: the table itself, then whole flights against a fake vehicle at the port edge.
 
-Flights use `fake_vehicle.FakeVehicle` (kinematic vehicle + branch + winding gripper) and
-`FakePlanner` (a cubic to the anchor) with short phase times; each takes a few seconds.
+Flights use `helpers.fake_vehicle.FakeVehicle` (kinematic vehicle + branch + winding gripper) and
+`FakePlanner` (a cubic to the anchor) with short phase times, on the loop's fast-forwarded clock
+(`helpers.flights.fly`): each takes a fraction of a second.
 """
 from __future__ import annotations
 
 import asyncio
-import json
 import math
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-from fake_vehicle import FakePlanner, FakeVehicle, fast_mission  # noqa: E402
+from helpers.fake_vehicle import FakePlanner, fast_mission
+from helpers.flights import CONVENTION_PHASES, NOMINAL, events, fly, phases, until_state
 
-from sparo_mission.execution import machine as table  # noqa: E402
-from sparo_mission.execution.executor import PHASE_RUN, Executor  # noqa: E402
-from sparo_mission.log.flightlog import FlightLog  # noqa: E402
-from sparo_mission.phases.base import YawUnwrapper, wrap_pi  # noqa: E402
-from sparo_mission.phases.yaw_open import StallDetector  # noqa: E402
-from sparo_mission.types import ExitCode, PositionTarget  # noqa: E402
-
-CONVENTION_PHASES = {"preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach",
-                     "land", "done", "abort"}
-NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
+from sparo_mission.execution import machine as table
+from sparo_mission.execution.executor import PHASE_RUN
+from sparo_mission.phases.base import YawUnwrapper, wrap_pi
+from sparo_mission.phases.yaw_open import StallDetector
+from sparo_mission.types import ExitCode
 
 
 # ============================================================================ the table itself
@@ -138,43 +131,6 @@ async def test_each_transition_row_goes_where_the_table_says(index, source):
 
 
 # ====================================================================== flights with a fake port
-async def fly(tmp_path, mission=None, *, setup=None, during=None, planner=None, timeout_s=60.0):
-    """Run a mission; `during(ex, vehicle)` runs alongside. Returns (exit, executor, vehicle, log lines)."""
-    mission = mission or fast_mission()
-    vehicle = FakeVehicle(mission)
-    if setup:
-        setup(vehicle)
-    log = FlightLog(tmp_path / "flight.jsonl")
-    ex = Executor(mission, vehicle, log, planner or FakePlanner(mission), connect_url="fake://",
-                  watchdog_thread=False)
-    side = asyncio.create_task(during(ex, vehicle)) if during else None
-    try:
-        code = await asyncio.wait_for(ex.run(), timeout_s)
-    finally:
-        if side:
-            side.cancel()
-            await asyncio.gather(side, return_exceptions=True)
-        log.close()
-        await vehicle.close()
-    lines = [json.loads(x) for x in (tmp_path / "flight.jsonl").read_text().splitlines()]
-    return code, ex, vehicle, lines
-
-
-def phases(lines):
-    return [x["phase"] for x in lines if x["kind"] == "phase"]
-
-
-def events(lines, name=None):
-    return [x for x in lines if x["kind"] == "event" and (name is None or x["event"] == name)]
-
-
-async def until_state(ex, state: str, timeout_s: float = 30.0):
-    async def _wait():
-        while ex.state != state:
-            await asyncio.sleep(0.005)
-    await asyncio.wait_for(_wait(), timeout_s)
-
-
 async def test_nominal_flight_runs_the_phases_in_order_and_logs_t_open(tmp_path):
     code, ex, v, lines = await fly(tmp_path)
     assert code == ExitCode.OK

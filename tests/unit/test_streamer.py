@@ -1,5 +1,8 @@
 """SetpointStreamer timing (drift-free, skip-not-burst) and the graded Watchdog (late: hold and
-resume; past the stall limit: BRAKE in free flight, the perched hold when attached)."""
+resume; past the stall limit: BRAKE in free flight, the perched hold when attached).
+
+Real time on purpose (marked `realtime`): these measure the achieved send periods and a thread's
+reaction to a frozen event loop, which a fast-forwarded loop clock cannot show."""
 from __future__ import annotations
 
 import asyncio
@@ -11,6 +14,8 @@ import pytest
 from sparo_mission.execution.streamer import SetpointStreamer
 from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.types import PositionTarget
+
+pytestmark = pytest.mark.realtime
 
 
 class FakePort:

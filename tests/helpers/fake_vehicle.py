@@ -8,13 +8,16 @@ stalls (the cable is at its end). Faults are plain attributes (see `FakeVehicle.
 `send` runs the same SetpointCheck as MavsdkLink (limits, geofence around the mission), and the
 same mode bookkeeping (ModeTracker): modes changed through the port's commands are ours; setting
 `vehicle.mode` directly is the pilot (VehicleState.mode_external).
+
+Its time is the event loop's (or `clock`), as the executor's: a test that fast-forwards the loop
+(looptime) flies the vehicle, the phases and the monitors on one clock.
 """
 from __future__ import annotations
 
 import asyncio
 import math
 import time
-from dataclasses import replace
+from collections.abc import Callable
 
 from sparo_mission.types import (
     PositionTarget, PreflightCheck, PreflightReport, RateThrustTarget, VehicleState,
@@ -27,9 +30,10 @@ G = 9.81
 
 
 class FakeVehicle:
-    def __init__(self, mission, *, dt_s: float = 0.01):
+    def __init__(self, mission, *, dt_s: float = 0.01, clock: Callable[[], float] | None = None):
         self.mission = mission
         self.dt_s = dt_s
+        self._clock = clock
         tgt = mission.targets[0]
         self.anchors = [t.anchor_m for t in mission.targets]
         self.radius = [t.diameter_m / 2 for t in mission.targets]
@@ -65,6 +69,10 @@ class FakeVehicle:
         self._task = None
         self._state = VehicleState()
 
+    def now_s(self) -> float:
+        """The vehicle's clock: `clock`, else the event loop's (bound at connect)."""
+        return self._clock() if self._clock is not None else time.monotonic()
+
     # ------------------------------------------------------------------ modes
     def _command_mode(self, mode: str) -> None:
         """A mode change through the port (ours), as MavsdkLink notes it before sending."""
@@ -75,6 +83,8 @@ class FakeVehicle:
     # ------------------------------------------------------------------ VehiclePort
     async def connect(self, url, timeout_s):
         self.commands.append("connect")
+        if self._clock is None:
+            self._clock = asyncio.get_running_loop().time
         self._task = asyncio.create_task(self._physics())
         await asyncio.sleep(0.05)
 
@@ -112,7 +122,7 @@ class FakeVehicle:
 
     def send(self, sp):
         self.setpoint_check.check(sp)
-        self.sent.append((time.monotonic(), sp))
+        self.sent.append((self.now_s(), sp))
         if self.mode == "GUIDED":
             self.sp = sp
             self.takeoff_alt = None
@@ -139,18 +149,19 @@ class FakeVehicle:
         return self.p[2] > 0.02 or self.attached_to is not None
 
     async def _physics(self):
-        t_next = time.monotonic()
+        t_next = self.now_s()
         while True:
             t_next += self.dt_s
-            await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+            await asyncio.sleep(max(0.0, t_next - self.now_s()))
             self._step(self.dt_s)
-            self.modes.observe(COPTER_MODE_NUMBERS.get(self.mode, 99), time.monotonic())
+            now = self.now_s()
+            self.modes.observe(COPTER_MODE_NUMBERS.get(self.mode, 99), now)
             self._state = VehicleState(
-                stamp_s=time.monotonic(), p_m=tuple(self.p), v_m_s=tuple(self.v),
+                stamp_s=now, p_m=tuple(self.p), v_m_s=tuple(self.v),
                 q=(math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)), yaw_rad=self.yaw,
                 armed=self.armed, mode=self.mode, in_air=self.in_air, battery_pct=self.battery_pct,
                 link_ok=self.link_ok, home_set=True, armable=True, mode_external=self.modes.external)
-            self.history.append({"t": time.monotonic(), "p": tuple(self.p), "gripper": self.gripper,
+            self.history.append({"t": now, "p": tuple(self.p), "gripper": self.gripper,
                                  "yaw": self.yaw_cont, "attached": self.attached_to, "mode": self.mode,
                                  "armed": self.armed})
 

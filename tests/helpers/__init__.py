@@ -1,0 +1,10 @@
+"""Test helpers, in one place (tests/conftest.py puts this package on the path):
+
+    fake_vehicle  FakeVehicle (a kinematic vehicle + branch + winding gripper behind the VehiclePort),
+                  FakePlanner (a cubic to the anchor), fast_mission (the default mission, short times)
+    flights       whole missions against the fake vehicle on the event loop's clock: fly, phases,
+                  events, until_state
+    sim           the simulated ArduCopter subprocess: mission files, a raw pymavlink client, waits
+                  on its true state
+    system        the real application path (planner process, MAVSDK link) against the simulator
+"""
