@@ -13,12 +13,54 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # (w, x, y, z), body FLU -> world ENU
 
 
-class Outcome(enum.Enum):
-    """Result of a mission, a phase, or a step; mapped to exit codes by the CLI."""
+class Outcome(enum.StrEnum):
+    """How a mission ended: the `outcome` of the flight log's result line (conventions.md).
+    MissionData.conclude decides it, MissionData.exit_code maps it to the exit code."""
 
     COMPLETED = "completed"
     ABORTED = "aborted"
     FAILED = "failed"
+
+
+class Trigger(enum.StrEnum):
+    """What a phase returns, a monitor or the operator posts, and the executor fires: the triggers
+    of sparo_mission.execution.machine.TRANSITIONS, and nothing else."""
+
+    START = "start"               # the executor: the mission begins
+    READY = "ready"               # preflight passed
+    AT_START = "at_start"         # takeoff settled at the start point
+    ARRIVED = "arrived"           # approach handed over to perch (T - lead)
+    PERCHED = "perched"           # contact and the confirm passed
+    DWELLED = "dwelled"           # the target's dwell_s is over
+    OPENED = "opened"             # the yaw stalled for t_d at the full winding: the gripper is open
+    UNWOUND = "unwound"           # reversed for t_r = t_o
+    CLEAR = "clear"               # detached: the tip is clear of the target
+    LANDED = "landed"             # on the ground, disarmed
+    ENDED = "ended"               # a safe end (stay, abort reactions) has done what it does
+    UNUSABLE = "unusable"         # preflight: invalid input or vehicle unusable, nothing armed
+    FAILED = "failed"             # the phase could not do its job
+    MISSED = "missed"             # perch: no contact, or the confirm failed
+    RETREATED = "retreated"       # at the safe point under the anchor
+    NOT_OPENED = "not_opened"     # yaw_open: a guard was hit or the opening jammed
+    ABORT = "abort"               # operator, low battery, the watchdog, an internal error
+    OVERRIDE = "override"         # the pilot (or a GCS, a failsafe) changed the mode
+    LINK_LOST = "link_lost"       # no telemetry from the autopilot
+
+
+class FlightPhase(enum.StrEnum):
+    """The `phase` names of the flight log's phase lines, fixed by conventions.md."""
+
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    APPROACH = "approach"
+    PERCH = "perch"
+    DWELL = "dwell"
+    YAW_OPEN = "yaw_open"
+    UNWIND = "unwind"
+    DETACH = "detach"
+    LAND = "land"
+    DONE = "done"
+    ABORT = "abort"
 
 
 class ExitCode(enum.IntEnum):

@@ -2,11 +2,13 @@
 
 Everything that can end or redirect a phase arrives as an item on one queue, and only the main
 loop (`Executor.run`) fires triggers, so transitions never interleave:
-  - a phase task returns PhaseResult(event) -> (state, event): ignored if the state has changed;
-  - the operator (control socket, SIGINT/SIGTERM) -> "abort", acknowledged with the reaction;
-  - monitors running for the whole flight: pilot override (mode left the modes we asked for),
-    link lost, low battery, the setpoint watchdog (stale setpoints -> BRAKE -> "abort").
-Entering a state logs its phase line and starts its phase task; leaving it cancels the task.
+  - a phase task returns PhaseResult(trigger) -> (state, trigger): ignored if the state has changed;
+  - the operator (control socket, SIGINT/SIGTERM) -> Trigger.ABORT, acknowledged with the reaction;
+  - monitors running from arming on: pilot override (a mode change the link did not command:
+    VehicleState.mode_external), link lost, low battery, the setpoint watchdog (stale setpoints
+    -> BRAKE -> abort).
+Entering a state logs its phase line and starts its phase task (machine.SPEC); leaving it cancels
+the task.
 
 The executor owns the 100 Hz SetpointStreamer, its Watchdog, the telemetry log and the planner
 client (a separate process in flight, see planner_process.py).
@@ -25,37 +27,15 @@ from sparo_mission.execution import machine as table
 from sparo_mission.execution.streamer import SetpointStreamer
 from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.frames import point_body_to_world
+from sparo_mission.execution.machine import SPEC, State
 from sparo_mission.mission.config import Mission, Target
-from sparo_mission.phases import (
-    approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
-)
-from sparo_mission.phases.base import MissionData, PhaseResult, Source, level_quat, perched_thrust_for
+from sparo_mission.phases.base import MissionData, Phase, PhaseResult, Source, level_quat, perched_thrust_for
 from sparo_mission.tasks import cancel_and_wait
-from sparo_mission.types import ExitCode, PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
+from sparo_mission.types import (
+    ExitCode, FlightPhase, Outcome, PositionTarget, RateThrustTarget, Setpoint, Trigger, Vec3, VehicleState,
+)
 
 _log = logging.getLogger(__name__)
-
-PHASE_RUN: dict[str, Callable[[Any], Any]] = {
-    "preflight": preflight.run,
-    "takeoff": takeoff.run,
-    "approach": approach.run,
-    "perch": perch.run,
-    "retreat": retreat.run,
-    "dwell": dwell.run,
-    "release.yaw_open": yaw_open.run,
-    "release.unwind": unwind.run,
-    "detach": detach.run,
-    "land": land.run,
-    "stay": hold.stay,
-    "abort.disarm": hold.disarm,
-    "abort.land": hold.hold_land,
-    "abort.stay": hold.stay,
-    "abort.pilot": hold.pilot,
-    "abort.lost": hold.lost,
-}
-
-# phases whose log line names the target
-_TARGET_STATES = {"approach", "perch", "retreat", "dwell", "release.yaw_open", "release.unwind", "detach", "stay"}
 
 # events written to the log but not shown to the operator (live status)
 _QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
@@ -64,6 +44,18 @@ MONITOR_PERIOD_S = 0.02
 TELEMETRY_POLL_S = 0.01
 LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartbeat timeout
 BATTERY_LOW_FOR_S = 2.0
+
+
+def error_trigger(state: State) -> Trigger:
+    """The trigger a phase that raised ends its state with: preflight -> unusable (exit 3),
+    land -> failed (done), the safe ends (stay, abort.*) -> ended, any other -> abort (its reaction)."""
+    if state == State.PREFLIGHT:
+        return Trigger.UNUSABLE
+    if state == State.LAND:
+        return Trigger.FAILED
+    if state == State.STAY or state.parent == State.ABORT:
+        return Trigger.ENDED
+    return Trigger.ABORT
 
 
 def _loop_clock() -> Callable[[], float]:
@@ -77,7 +69,7 @@ def _loop_clock() -> Callable[[], float]:
 @dataclass
 class _Item:
     state: str | None          # the state that produced it (None: from outside, always valid)
-    trigger: str
+    trigger: Trigger
     kwargs: dict
     ack: asyncio.Future | None = None
 
@@ -126,9 +118,8 @@ class MissionModel:
     def give_up(self, ev) -> None:
         d = self._ex.data
         if not d.aborting:
-            d.outcome = "failed"
-            d.reason = (f"perch on {self._ex.target.name!r} failed after {d.retries} retries: "
-                        f"{ev.kwargs.get('reason', '')}")
+            d.conclude(Outcome.FAILED, f"perch on {self._ex.target.name!r} failed after {d.retries} retries: "
+                                       f"{ev.kwargs.get('reason', '')}")
         self._ex.event("give_up", target=self._ex.target.name, reason=d.reason)
 
     def note_abort(self, ev) -> None:
@@ -137,14 +128,14 @@ class MissionModel:
     def note_override(self, ev) -> None:
         d = self._ex.data
         d.aborting = True
-        d.outcome, d.reason = "aborted", f"pilot override (mode {ev.kwargs.get('mode', '?')})"
+        d.conclude(Outcome.ABORTED, f"pilot override (mode {ev.kwargs.get('mode', '?')})")
         self._ex.last_abort = {"interrupted": self.state, "reaction": "stopped sending; the pilot has control",
                                "reason": d.reason}
 
     def note_link_lost(self, ev) -> None:
         d = self._ex.data
         d.aborting = True
-        d.outcome, d.reason = "failed", "link lost"
+        d.conclude(Outcome.FAILED, "link lost")
         if self.state in table.GROUND_STATES:
             d.exit_hint = int(ExitCode.VEHICLE_UNUSABLE)
         self._ex.last_abort = {"interrupted": self.state,
@@ -155,7 +146,7 @@ class MissionModel:
 class _Ctx:
     """PhaseContext for one phase task; dead once its state is left (stream calls are ignored)."""
 
-    def __init__(self, ex: "Executor", state_name: str):
+    def __init__(self, ex: "Executor", state_name: State):
         self._ex = ex
         self.state_name = state_name
         self.alive = True
@@ -195,9 +186,9 @@ class _Ctx:
     def stop_stream(self) -> None:
         self._ex.streamer.clear_source()
 
-    def expect_modes(self, *modes: str) -> None:
+    def watch_flight(self) -> None:
         if self.alive:
-            self._ex.expect_modes(*modes)
+            self._ex.watch_flight()
 
     async def plan(self, p_m: Vec3, v_m_s: Vec3, yaw_rad: float, anchor_m: Vec3):
         return await self._ex.plan(p_m, v_m_s, yaw_rad, anchor_m)
@@ -248,14 +239,14 @@ class Executor:
         self.model = MissionModel(self)
         self.machine = table.build(self.model, on_exception=self._on_machine_error)
         for name in self.machine.get_nested_state_names():
-            if name in table.PHASE_OF_STATE:
+            if name in SPEC:
                 st = self.machine.get_state(name)
-                st.add_callback("enter", partial(self._on_enter, name))
-                st.add_callback("exit", partial(self._on_exit, name))
+                st.add_callback("enter", partial(self._on_enter, State(name)))
+                st.add_callback("exit", partial(self._on_exit, State(name)))
         self._queue: asyncio.Queue[_Item] = asyncio.Queue()
         self._task: asyncio.Task | None = None
         self._ctx: _Ctx | None = None
-        self._expected: frozenset[str] | None = None   # None: not watching (on the ground)
+        self._watching = False          # the in-flight monitors: from arming until a pilot override
         self._pilot_has_control = False
         self._once: set[str] = set()
         self._connected = False
@@ -276,13 +267,13 @@ class Executor:
         monitors = [asyncio.create_task(c(), name=c.__name__) for c in
                     (self._log_telemetry, self._watch_mode, self._watch_link, self._watch_battery)]
         try:
-            await self.model.trigger("start")
+            await self.model.trigger(Trigger.START.value)
             while self.model.state != table.FINAL_STATE:
                 item = await self._queue.get()
                 if item.state is not None and item.state != self.model.state:
                     continue                     # a late result of a phase we already left
                 before = self.model.state
-                ok = await self.model.trigger(item.trigger, **item.kwargs)
+                ok = await self.model.trigger(item.trigger.value, **item.kwargs)
                 if item.ack is not None and not item.ack.done():
                     item.ack.set_result(self._ack(before, ok))
         finally:
@@ -302,19 +293,16 @@ class Executor:
         return self.exit_code()
 
     def exit_code(self) -> ExitCode:
-        d = self.data
-        if d.exit_hint is not None:
-            return ExitCode(d.exit_hint)
-        return {"completed": ExitCode.OK, "aborted": ExitCode.ABORTED}.get(d.outcome, ExitCode.FAILED_IN_FLIGHT)
+        return self.data.exit_code()
 
-    async def request_abort(self, reason: str = "operator", outcome: str = "aborted") -> dict[str, Any]:
+    async def request_abort(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED) -> dict[str, Any]:
         """Abort with the reaction of the current state; returns the acknowledgement."""
         fut = asyncio.get_running_loop().create_future()
-        self._queue.put_nowait(_Item(None, "abort", {"reason": reason, "outcome": outcome}, fut))
+        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome}, fut))
         return await fut
 
-    def request_abort_nowait(self, reason: str = "operator", outcome: str = "aborted") -> None:
-        self._queue.put_nowait(_Item(None, "abort", {"reason": reason, "outcome": outcome}))
+    def request_abort_nowait(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED) -> None:
+        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome}))
 
     def status(self) -> dict[str, Any]:
         st = self.port.state
@@ -358,10 +346,10 @@ class Executor:
             return
         self.streamer.set_source(source)
 
-    def expect_modes(self, *modes: str) -> None:
-        # The modes the running phase asks for; the first call (arming) starts the in-flight
-        # monitors. Who changed a mode is the port's bookkeeping (VehicleState.mode_external).
-        self._expected = frozenset(modes)
+    def watch_flight(self) -> None:
+        """Start the in-flight monitors (takeoff calls this before arming). Who changed a mode is
+        the port's bookkeeping (VehicleState.mode_external): the link knows what it commanded."""
+        self._watching = True
 
     async def plan(self, p_m, v_m_s, yaw_rad, anchor_m):
         return await self.planner.solve(p_m, v_m_s, yaw_rad, anchor_m)
@@ -388,31 +376,31 @@ class Executor:
             _log.exception("status observer %s(%s) failed", method, name)
 
     # ------------------------------------------------------------------------ machine callbacks
-    async def _on_enter(self, name: str, ev) -> None:
-        log_name = table.log_phase_of(name)
+    async def _on_enter(self, name: State, ev) -> None:
+        spec = SPEC[name]
         fields: dict[str, Any] = {}
-        if name in _TARGET_STATES:
+        if spec.target:
             fields["target"] = self.target.name
-        if name == "release.unwind":
+        if spec.log == FlightPhase.UNWIND:
             fields["t_open_s"] = self.data.t_open_s
-        if log_name == "abort" and self.last_abort:
+        if spec.log == FlightPhase.ABORT and self.last_abort:
             fields.update(self.last_abort)
-        if name == "done":
+        if spec.log == FlightPhase.DONE:
             fields.update(outcome=self.data.outcome, reason=self.data.reason)
-        if log_name is not None:
-            self._log_phase(log_name, fields)
-        if name == table.FINAL_STATE:
+        if spec.log is not None:
+            self._log_phase(spec.log, fields)
+        if spec.run is None:
             return
         ctx = _Ctx(self, name)
         self._ctx = ctx
-        self._task = asyncio.create_task(self._run_phase(ctx, PHASE_RUN[name]), name=f"phase:{name}")
+        self._task = asyncio.create_task(self._run_phase(ctx, spec.run), name=f"phase:{name}")
 
-    def _log_phase(self, log_name: str, fields: dict[str, Any]) -> None:
+    def _log_phase(self, log_name: FlightPhase, fields: dict[str, Any]) -> None:
         self.log.phase(log_name, **fields)
         self._observe("on_phase", log_name, **fields)
         self.phases_seen.append(log_name)
 
-    async def _on_exit(self, name: str, ev) -> None:
+    async def _on_exit(self, name: State, ev) -> None:
         await self._cancel_phase()
 
     async def _cancel_phase(self) -> None:
@@ -421,7 +409,7 @@ class Executor:
             self._ctx.alive = False
         await cancel_and_wait(task)
 
-    async def _run_phase(self, ctx: _Ctx, fn) -> None:
+    async def _run_phase(self, ctx: _Ctx, fn: Phase) -> None:
         try:
             result: PhaseResult = await fn(ctx)
         except asyncio.CancelledError:
@@ -430,51 +418,50 @@ class Executor:
             _log.exception("phase %s failed", ctx.state_name)
             self.event("phase_error", state=ctx.state_name, error=f"{type(exc).__name__}: {exc}")
             result = self._error_result(ctx.state_name, f"{ctx.state_name}: {type(exc).__name__}: {exc}")
-            self._queue.put_nowait(_Item(ctx.state_name, result.event, result.data))
+            self._queue.put_nowait(_Item(ctx.state_name, result.trigger, result.data))
             return
         kwargs = dict(result.data)
         if result.reason:
             kwargs["reason"] = result.reason
-        if result.event in ("failed", "not_opened") and self.data.outcome == "completed":
-            self.data.outcome, self.data.reason = "failed", result.reason or f"{ctx.state_name} failed"
-        self._queue.put_nowait(_Item(ctx.state_name, result.event, kwargs))
+        if result.trigger in (Trigger.FAILED, Trigger.NOT_OPENED):
+            self.data.conclude(Outcome.FAILED, result.reason or f"{ctx.state_name} failed", keep=True)
+        self._queue.put_nowait(_Item(ctx.state_name, result.trigger, kwargs))
 
-    def _error_result(self, state: str, reason: str) -> PhaseResult:
+    def _error_result(self, state: State, reason: str) -> PhaseResult:
+        """What a phase that raised ends in: the safe way out of its state."""
         d = self.data
-        if state == "preflight":
-            d.exit_hint, d.outcome, d.reason = int(ExitCode.VEHICLE_UNUSABLE), "failed", reason
-            return PhaseResult("unusable", reason)
-        if state in ("land",):
-            d.outcome, d.reason = "failed", reason
-            return PhaseResult("failed", reason)
-        if state.startswith("abort") or state == "stay":
-            if d.outcome == "completed":
-                d.outcome = "failed"
-            d.reason = (d.reason + "; " if d.reason else "") + reason
-            return PhaseResult("ended", reason)
-        return PhaseResult("abort", reason, {"reason": reason, "outcome": "failed"})
+        trigger = error_trigger(state)
+        if trigger == Trigger.UNUSABLE:
+            d.exit_hint = int(ExitCode.VEHICLE_UNUSABLE)
+            d.conclude(Outcome.FAILED, reason)
+        elif trigger == Trigger.FAILED:
+            d.conclude(Outcome.FAILED, reason)
+        elif trigger == Trigger.ENDED:
+            d.conclude(Outcome.FAILED, reason, keep=True, append=True)
+        else:
+            return PhaseResult(Trigger.ABORT, reason, {"reason": reason, "outcome": Outcome.FAILED})
+        return PhaseResult(trigger, reason)
 
     def _note_abort(self, ev) -> None:
         d = self.data
         src = self.model.state
         dest = ev.transition.dest
         reason = ev.kwargs.get("reason", "operator")
-        outcome = ev.kwargs.get("outcome", "aborted")
+        outcome = ev.kwargs.get("outcome", Outcome.ABORTED)
         if dest is None:
-            reaction = ("finish the opening, then detach and land" if src.startswith("release")
+            reaction = ("finish the opening, then detach and land" if State(src).parent == State.RELEASE
                         else "already ending: continue")
-        elif dest == "abort.land" and self.mission.safety.abort_in_flight == "rtl":
+        elif dest == State.ABORT_LAND and self.mission.safety.abort_in_flight == "rtl":
             reaction = "in flight: stop the trajectory, hold, then return to launch"
         else:
             reaction = table.REACTION_OF_DEST[dest]
-        if d.outcome == "completed":        # a mission that has already failed stays failed
-            d.outcome, d.reason = outcome, reason
+        d.conclude(outcome, reason, keep=True)   # a mission that has already failed stays failed
         d.aborting = True
         self.last_abort = {"interrupted": src, "reaction": reaction, "reason": reason}
         self.event("abort_requested", **self.last_abort)
-        if dest == "release":
+        if dest == State.RELEASE:
             # the reaction is made of ordinary phases: mark where the abort happened in the phase list
-            self._log_phase("abort", dict(self.last_abort))
+            self._log_phase(FlightPhase.ABORT, dict(self.last_abort))
 
     def _ack(self, before: str, ok: bool) -> dict[str, Any]:
         if ok and self.last_abort is not None:
@@ -488,11 +475,11 @@ class Executor:
                    error=f"{type(err).__name__}: {err}")
         if isinstance(err, asyncio.CancelledError):
             raise err
-        if ev.event is not None and ev.event.name != "abort" and self.model.state != table.FINAL_STATE:
-            self.request_abort_nowait(f"internal error: {err}", outcome="failed")
+        if ev.event is not None and ev.event.name != Trigger.ABORT and self.model.state != table.FINAL_STATE:
+            self.request_abort_nowait(f"internal error: {err}", outcome=Outcome.FAILED)
 
     # --------------------------------------------------------------------------------- monitors
-    def _post_once(self, key: str, trigger: str, **kwargs: Any) -> None:
+    def _post_once(self, key: str, trigger: Trigger, **kwargs: Any) -> None:
         if key not in self._once:
             self._once.add(key)
             self._queue.put_nowait(_Item(None, trigger, kwargs))
@@ -500,7 +487,7 @@ class Executor:
     def _on_watchdog(self, reason: str) -> None:
         # Free flight: the watchdog has halted the streamer and commanded BRAKE (the link knows it
         # is ours). Attached: it keeps the perched hold going. Either way the mission ends here.
-        self._post_once("watchdog", "abort", reason=f"setpoint watchdog: {reason}", outcome="failed")
+        self._post_once("watchdog", Trigger.ABORT, reason=f"setpoint watchdog: {reason}", outcome=Outcome.FAILED)
 
     async def _log_telemetry(self) -> None:
         last = None
@@ -515,9 +502,8 @@ class Executor:
         """The pilot changed the mode: stop sending at once, never fight the pilot."""
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S)
-            exp = self._expected
             st = self.port.state
-            if exp is None or not st.link_ok or st.mode in ("", "UNKNOWN"):
+            if not self._watching or not st.link_ok or st.mode in ("", "UNKNOWN"):
                 continue
             # The port knows what it commanded (its mode bookkeeping): a change it did not command
             # is the pilot, a GCS or an autopilot failsafe. Our own BRAKE (the watchdog's, from
@@ -526,15 +512,15 @@ class Executor:
                 continue
             self._pilot_has_control = True
             self.streamer.clear_source()
-            self._expected = None
+            self._watching = False
             self.event("pilot_override", mode=st.mode, state=self.model.state)
-            self._post_once("override", "override", mode=st.mode)
+            self._post_once("override", Trigger.OVERRIDE, mode=st.mode)
 
     async def _watch_link(self) -> None:
         lost_since = None
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S)
-            if self._expected is None and not self._pilot_has_control:
+            if not self._watching and not self._pilot_has_control:
                 lost_since = None            # on the ground: preflight checks the link itself
                 continue
             if self.port.state.link_ok:
@@ -544,7 +530,7 @@ class Executor:
             lost_since = lost_since or now
             if now - lost_since >= LINK_LOST_AFTER_S and not self._pilot_has_control:
                 self.event("link_lost", state=self.model.state)
-                self._post_once("link", "link_lost")
+                self._post_once("link", Trigger.LINK_LOST)
 
     async def _watch_battery(self) -> None:
         low_since = None
@@ -552,12 +538,13 @@ class Executor:
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S * 5)
             pct = self.port.state.battery_pct
-            if self._expected is None or math.isnan(pct) or pct >= limit:
+            if not self._watching or math.isnan(pct) or pct >= limit:
                 low_since = None
                 continue
             now = self.clock()
             low_since = low_since or now
             if now - low_since >= BATTERY_LOW_FOR_S:
                 self.event("battery_low", battery_pct=pct, limit_pct=limit)
-                self._post_once("battery", "abort", reason=f"battery low ({pct:.0f} %)", outcome="failed")
+                self._post_once("battery", Trigger.ABORT, reason=f"battery low ({pct:.0f} %)",
+                                outcome=Outcome.FAILED)
 

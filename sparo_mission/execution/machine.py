@@ -16,153 +16,243 @@ record t_o; unwinding for t_r = t_o -> open) wrapped in the flight around it:
 
 The machine only decides *where to go*. What a state *does* is a phase (sparo_mission.phases),
 started as a task when the state is entered and cancelled when it is left (see executor.py).
-A phase ends by returning the name of the next trigger; the executor fires it.
+A phase ends by returning the next trigger (types.Trigger); the executor fires it.
+
+The vocabulary is declared once: `State` (below), `types.Trigger`, `types.FlightPhase` (the log's
+phase names), `Condition` and `Callback` (methods of executor.MissionModel), and SPEC says for each
+state what runs in it and how it is logged.
 
 Nested states use "." as separator because the phase names themselves contain "_" (yaw_open).
 """
 from __future__ import annotations
 
+import enum
+from dataclasses import dataclass
 from typing import Any
 
 from transitions.extensions.asyncio import HierarchicalAsyncMachine, NestedAsyncState
 
+from sparo_mission.phases import (
+    approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
+)
+from sparo_mission.phases.base import Phase
+from sparo_mission.types import FlightPhase as Log, Trigger as T
+
+SEPARATOR = "."
+
 
 class MissionState(NestedAsyncState):
-    separator = "."
+    separator = SEPARATOR
 
 
 class MissionMachine(HierarchicalAsyncMachine):
     state_cls = MissionState
 
 
-# ----------------------------------------------------------------------------------------- states
-# Each state names the phase that runs in it (`phase`, a module of sparo_mission.phases) and the
-# phase name written to flight.jsonl (`log`, fixed by conventions.md; None = no phase line, the
-# state is logged as events instead). `perched` states are attached to the target.
-STATES: list[Any] = [
-    "idle",
-    "preflight",
-    "takeoff",
-    "approach",
-    "perch",
-    "retreat",
-    "dwell",
-    {"name": "release", "initial": "yaw_open", "children": ["yaw_open", "unwind"]},
-    "detach",
-    "land",
-    "stay",
-    {"name": "abort", "children": ["disarm", "land", "stay", "pilot", "lost"]},
-    "done",
-]
+class State(enum.StrEnum):
+    """Every state of the machine, by its full (nested) name."""
 
-# state -> (phase module, log phase name)
-PHASE_OF_STATE: dict[str, tuple[str, str | None]] = {
-    "preflight": ("preflight", "preflight"),
-    "takeoff": ("takeoff", "takeoff"),
-    "approach": ("approach", "approach"),
-    "perch": ("perch", "perch"),
-    "retreat": ("retreat", None),              # logged as event "retreat" (not a conventions phase)
-    "dwell": ("dwell", "dwell"),
-    "release.yaw_open": ("yaw_open", "yaw_open"),
-    "release.unwind": ("unwind", "unwind"),
-    "detach": ("detach", "detach"),
-    "land": ("land", "land"),
-    "stay": ("hold", None),                    # gripper did not open / detach failed: stay perched
-    "abort.disarm": ("hold", "abort"),
-    "abort.land": ("hold", "abort"),
-    "abort.stay": ("hold", "abort"),
-    "abort.pilot": ("hold", "abort"),
-    "abort.lost": ("hold", "abort"),
-    "done": ("", "done"),
+    IDLE = "idle"
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    APPROACH = "approach"
+    PERCH = "perch"
+    RETREAT = "retreat"
+    DWELL = "dwell"
+    RELEASE = "release"
+    YAW_OPEN = "release.yaw_open"
+    UNWIND = "release.unwind"
+    DETACH = "detach"
+    LAND = "land"
+    STAY = "stay"
+    ABORT = "abort"
+    ABORT_DISARM = "abort.disarm"
+    ABORT_LAND = "abort.land"
+    ABORT_STAY = "abort.stay"
+    ABORT_PILOT = "abort.pilot"
+    ABORT_LOST = "abort.lost"
+    DONE = "done"
+
+    @property
+    def leaf(self) -> str:
+        """The name inside its parent ("yaw_open" of "release.yaw_open")."""
+        return self.value.rsplit(SEPARATOR, 1)[-1]
+
+    @property
+    def parent(self) -> State | None:
+        head, _, _ = self.value.rpartition(SEPARATOR)
+        return State(head) if head else None
+
+
+class Condition(enum.StrEnum):
+    """Guards of TRANSITIONS rows: methods of the model (executor.MissionModel)."""
+
+    HAS_NEXT_TARGET = "has_next_target"
+    ABORTING = "aborting"
+    CAN_RETRY = "can_retry"
+    ATTACHED = "attached"
+    PERCHED_REACTION_IS_STAY = "perched_reaction_is_stay"
+    OPENING_REACTION_IS_FINISH = "opening_reaction_is_finish"
+
+
+class Callback(enum.StrEnum):
+    """`before` callbacks of TRANSITIONS rows: methods of the model (executor.MissionModel)."""
+
+    NEXT_TARGET = "next_target"
+    COUNT_RETRY = "count_retry"
+    GIVE_UP = "give_up"
+    NOTE_ABORT = "note_abort"
+    NOTE_OVERRIDE = "note_override"
+    NOTE_LINK_LOST = "note_link_lost"
+
+
+def _plain(table: Any) -> Any:
+    """The table with plain strings: `transitions` would take an Enum state by its *name* (IDLE)."""
+    if isinstance(table, enum.Enum):
+        return table.value
+    if isinstance(table, dict):
+        return {k: _plain(v) for k, v in table.items()}
+    if isinstance(table, list):
+        return [_plain(v) for v in table]
+    return table
+
+
+S, C, B = State, Condition, Callback
+
+# ----------------------------------------------------------------------------------------- states
+STATES: list[Any] = _plain([
+    S.IDLE,
+    S.PREFLIGHT,
+    S.TAKEOFF,
+    S.APPROACH,
+    S.PERCH,
+    S.RETREAT,
+    S.DWELL,
+    {"name": S.RELEASE, "initial": S.YAW_OPEN.leaf, "children": [S.YAW_OPEN.leaf, S.UNWIND.leaf]},
+    S.DETACH,
+    S.LAND,
+    S.STAY,
+    {"name": S.ABORT, "children": [s.leaf for s in (S.ABORT_DISARM, S.ABORT_LAND, S.ABORT_STAY, S.ABORT_PILOT,
+                                                    S.ABORT_LOST)]},
+    S.DONE,
+])
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a state does (its phase task) and how the flight log shows it."""
+
+    run: Phase | None                # the phase that runs while in the state (None: nothing runs)
+    log: Log | None                  # its phase line in flight.jsonl (None: no phase line, events only)
+    target: bool = False             # the phase line names the target
+    attached: bool = False           # the vehicle hangs from (or presses against) its target: never a
+                                     # position target, never BRAKE or LAND from our side (the stream
+                                     # watchdog holds these at their thrust, level)
+
+
+SPEC: dict[State, Spec] = {
+    S.PREFLIGHT: Spec(preflight.run, Log.PREFLIGHT),
+    S.TAKEOFF: Spec(takeoff.run, Log.TAKEOFF),
+    S.APPROACH: Spec(approach.run, Log.APPROACH, target=True),
+    S.PERCH: Spec(perch.run, Log.PERCH, target=True),
+    S.RETREAT: Spec(retreat.run, None, target=True),       # logged as event "retreat" (not a conventions phase)
+    S.DWELL: Spec(dwell.run, Log.DWELL, target=True, attached=True),
+    S.YAW_OPEN: Spec(yaw_open.run, Log.YAW_OPEN, target=True, attached=True),
+    S.UNWIND: Spec(unwind.run, Log.UNWIND, target=True, attached=True),
+    S.DETACH: Spec(detach.run, Log.DETACH, target=True),
+    S.LAND: Spec(land.run, Log.LAND),
+    S.STAY: Spec(hold.stay, None, target=True, attached=True),   # did not open / detach failed: stay perched
+    S.ABORT_DISARM: Spec(hold.disarm, Log.ABORT),
+    S.ABORT_LAND: Spec(hold.hold_land, Log.ABORT),
+    S.ABORT_STAY: Spec(hold.stay, Log.ABORT, attached=True),
+    S.ABORT_PILOT: Spec(hold.pilot, Log.ABORT),
+    S.ABORT_LOST: Spec(hold.lost, Log.ABORT),
+    S.DONE: Spec(None, Log.DONE),
 }
 
-FINAL_STATE = "done"
-
-# States in which the vehicle hangs from (or presses against) its target: never a position target,
-# never BRAKE or LAND from our side (the stream watchdog holds these at their thrust, level).
-ATTACHED_STATES = frozenset({"dwell", "release.yaw_open", "release.unwind", "stay", "abort.stay"})
+FINAL_STATE = S.DONE
+ATTACHED_STATES = frozenset(state for state, spec in SPEC.items() if spec.attached)
 # States before takeoff: nothing has flown yet.
-GROUND_STATES = frozenset({"idle", "preflight"})
+GROUND_STATES = frozenset({S.IDLE, S.PREFLIGHT})
 
 # ------------------------------------------------------------------------------------ transitions
 # Order matters: for one trigger and source the first row whose conditions hold is taken.
-# Condition names are methods of the model (executor.MissionModel).
-_IN_FLIGHT_FREE = ["takeoff", "approach", "retreat", "detach"]
-_ENDING = ["land", "stay", "abort"]
+_IN_FLIGHT_FREE = [S.TAKEOFF, S.APPROACH, S.RETREAT, S.DETACH]
+_ENDING = [S.LAND, S.STAY, S.ABORT]
 
-TRANSITIONS: list[dict[str, Any]] = [
+TRANSITIONS: list[dict[str, Any]] = _plain([
     # -- the nominal cycle ---------------------------------------------------------------------
-    {"trigger": "start", "source": "idle", "dest": "preflight"},
-    {"trigger": "ready", "source": "preflight", "dest": "takeoff"},
-    {"trigger": "at_start", "source": "takeoff", "dest": "approach"},
-    {"trigger": "arrived", "source": "approach", "dest": "perch"},      # tip at the anchor, T - lead
-    {"trigger": "perched", "source": "perch", "dest": "dwell"},        # contact + confirm passed
-    {"trigger": "dwelled", "source": "dwell", "dest": "release"},      # -> release.yaw_open
-    {"trigger": "opened", "source": "release.yaw_open", "dest": "release.unwind"},  # stall for t_d
-    {"trigger": "unwound", "source": "release.unwind", "dest": "detach"},           # after t_r = t_o
-    {"trigger": "clear", "source": "detach", "dest": "approach", "conditions": "has_next_target",
-     "unless": "aborting", "before": "next_target"},
-    {"trigger": "clear", "source": "detach", "dest": "land"},
-    {"trigger": "landed", "source": "land", "dest": "done"},
-    {"trigger": "ended", "source": ["stay", "abort"], "dest": "done"},
+    {"trigger": T.START, "source": S.IDLE, "dest": S.PREFLIGHT},
+    {"trigger": T.READY, "source": S.PREFLIGHT, "dest": S.TAKEOFF},
+    {"trigger": T.AT_START, "source": S.TAKEOFF, "dest": S.APPROACH},
+    {"trigger": T.ARRIVED, "source": S.APPROACH, "dest": S.PERCH},      # tip at the anchor, T - lead
+    {"trigger": T.PERCHED, "source": S.PERCH, "dest": S.DWELL},         # contact + confirm passed
+    {"trigger": T.DWELLED, "source": S.DWELL, "dest": S.RELEASE},       # -> release.yaw_open
+    {"trigger": T.OPENED, "source": S.YAW_OPEN, "dest": S.UNWIND},      # stall for t_d
+    {"trigger": T.UNWOUND, "source": S.UNWIND, "dest": S.DETACH},       # after t_r = t_o
+    {"trigger": T.CLEAR, "source": S.DETACH, "dest": S.APPROACH, "conditions": C.HAS_NEXT_TARGET,
+     "unless": C.ABORTING, "before": B.NEXT_TARGET},
+    {"trigger": T.CLEAR, "source": S.DETACH, "dest": S.LAND},
+    {"trigger": T.LANDED, "source": S.LAND, "dest": S.DONE},
+    {"trigger": T.ENDED, "source": [S.STAY, S.ABORT], "dest": S.DONE},
 
     # -- failure exits -------------------------------------------------------------------------
-    {"trigger": "unusable", "source": "preflight", "dest": "done"},    # exit 2/3, nothing armed
-    {"trigger": "failed", "source": "takeoff", "dest": "abort.land"},  # did not reach the start point
-    {"trigger": "failed", "source": "approach", "dest": "abort.land"},  # no plan in flight
-    {"trigger": "missed", "source": "perch", "dest": "retreat", "conditions": "can_retry",
-     "unless": "aborting", "before": "count_retry"},
-    {"trigger": "missed", "source": "perch", "dest": "land", "before": "give_up"},
-    {"trigger": "retreated", "source": "retreat", "dest": "approach"},
-    {"trigger": "failed", "source": "retreat", "dest": "stay"},        # cannot move away: held? (guarded)
-    {"trigger": "failed", "source": ["dwell", "release"], "dest": "stay"},   # e.g. disarmed while perched
-    {"trigger": "not_opened", "source": "release.yaw_open", "dest": "stay"},  # guard hit: stay perched
-    {"trigger": "failed", "source": "detach", "dest": "stay"},         # still attached after descent
-    {"trigger": "failed", "source": "land", "dest": "done"},           # land timeout: logged, failed
+    {"trigger": T.UNUSABLE, "source": S.PREFLIGHT, "dest": S.DONE},     # exit 2/3, nothing armed
+    {"trigger": T.FAILED, "source": S.TAKEOFF, "dest": S.ABORT_LAND},   # did not reach the start point
+    {"trigger": T.FAILED, "source": S.APPROACH, "dest": S.ABORT_LAND},  # no plan in flight
+    {"trigger": T.MISSED, "source": S.PERCH, "dest": S.RETREAT, "conditions": C.CAN_RETRY,
+     "unless": C.ABORTING, "before": B.COUNT_RETRY},
+    {"trigger": T.MISSED, "source": S.PERCH, "dest": S.LAND, "before": B.GIVE_UP},
+    {"trigger": T.RETREATED, "source": S.RETREAT, "dest": S.APPROACH},
+    {"trigger": T.FAILED, "source": S.RETREAT, "dest": S.STAY},         # cannot move away: held? (guarded)
+    {"trigger": T.FAILED, "source": [S.DWELL, S.RELEASE], "dest": S.STAY},  # e.g. disarmed while perched
+    {"trigger": T.NOT_OPENED, "source": S.YAW_OPEN, "dest": S.STAY},    # guard hit: stay perched
+    {"trigger": T.FAILED, "source": S.DETACH, "dest": S.STAY},          # still attached after descent
+    {"trigger": T.FAILED, "source": S.LAND, "dest": S.DONE},            # land timeout: logged, failed
 
     # -- operator abort (control socket, SIGINT/SIGTERM), low battery, stale setpoints -----------
-    {"trigger": "abort", "source": "idle", "dest": "done", "before": "note_abort"},
-    {"trigger": "abort", "source": "preflight", "dest": "abort.disarm", "before": "note_abort"},
-    {"trigger": "abort", "source": _IN_FLIGHT_FREE, "dest": "abort.land", "before": "note_abort"},
-    {"trigger": "abort", "source": "perch", "dest": "abort.land", "unless": "attached",
-     "before": "note_abort"},
-    {"trigger": "abort", "source": ["perch", "dwell"], "dest": "abort.stay",
-     "conditions": "perched_reaction_is_stay", "before": "note_abort"},
-    {"trigger": "abort", "source": ["perch", "dwell"], "dest": "release",
-     "before": "note_abort"},                                          # abort_perched: release
-    {"trigger": "abort", "source": "release", "dest": None,
-     "conditions": "opening_reaction_is_finish", "before": "note_abort"},  # keep opening, then land
-    {"trigger": "abort", "source": "release", "dest": "abort.stay", "before": "note_abort"},
-    {"trigger": "abort", "source": _ENDING, "dest": None, "before": "note_abort"},  # already ending
+    {"trigger": T.ABORT, "source": S.IDLE, "dest": S.DONE, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": S.PREFLIGHT, "dest": S.ABORT_DISARM, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": _IN_FLIGHT_FREE, "dest": S.ABORT_LAND, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": S.PERCH, "dest": S.ABORT_LAND, "unless": C.ATTACHED,
+     "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": [S.PERCH, S.DWELL], "dest": S.ABORT_STAY,
+     "conditions": C.PERCHED_REACTION_IS_STAY, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": [S.PERCH, S.DWELL], "dest": S.RELEASE,
+     "before": B.NOTE_ABORT},                                            # abort_perched: release
+    {"trigger": T.ABORT, "source": S.RELEASE, "dest": None,
+     "conditions": C.OPENING_REACTION_IS_FINISH, "before": B.NOTE_ABORT},  # keep opening, then land
+    {"trigger": T.ABORT, "source": S.RELEASE, "dest": S.ABORT_STAY, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": _ENDING, "dest": None, "before": B.NOTE_ABORT},  # already ending
 
     # -- the pilot took over / the link is gone: stop sending, never fight the pilot -------------
-    {"trigger": "override", "source": ["preflight", "takeoff", "approach", "perch", "retreat", "dwell",
-                                       "release", "detach", "land", "stay", "abort"],
-     "dest": "abort.pilot", "before": "note_override"},
-    {"trigger": "link_lost", "source": ["takeoff", "approach", "perch", "retreat", "dwell",
-                                        "release", "detach", "land", "stay", "abort"],
-     "dest": "abort.lost", "before": "note_link_lost"},
-    {"trigger": "link_lost", "source": "preflight", "dest": "done", "before": "note_link_lost"},
-]
+    {"trigger": T.OVERRIDE, "source": [S.PREFLIGHT, S.TAKEOFF, S.APPROACH, S.PERCH, S.RETREAT, S.DWELL,
+                                       S.RELEASE, S.DETACH, S.LAND, S.STAY, S.ABORT],
+     "dest": S.ABORT_PILOT, "before": B.NOTE_OVERRIDE},
+    {"trigger": T.LINK_LOST, "source": [S.TAKEOFF, S.APPROACH, S.PERCH, S.RETREAT, S.DWELL,
+                                        S.RELEASE, S.DETACH, S.LAND, S.STAY, S.ABORT],
+     "dest": S.ABORT_LOST, "before": B.NOTE_LINK_LOST},
+    {"trigger": T.LINK_LOST, "source": S.PREFLIGHT, "dest": S.DONE, "before": B.NOTE_LINK_LOST},
+])
 
 # The reaction each abort row takes, as reported in the abort acknowledgement.
-REACTION_OF_DEST: dict[str | None, str] = {
-    "done": "nothing armed: mission ended",
-    "abort.disarm": "on the ground: disarm",
-    "abort.land": "in flight: stop the trajectory, hold, then land",   # or RTL (SafetySettings)
-    "abort.stay": "perched: stay perched at idle thrust",
-    "release": "perched: open, detach, then land",
+REACTION_OF_DEST: dict[State | None, str] = {
+    S.DONE: "nothing armed: mission ended",
+    S.ABORT_DISARM: "on the ground: disarm",
+    S.ABORT_LAND: "in flight: stop the trajectory, hold, then land",   # or RTL (SafetySettings)
+    S.ABORT_STAY: "perched: stay perched at idle thrust",
+    S.RELEASE: "perched: open, detach, then land",
     None: "continue",
 }
 
 
 def build(model: Any, **kwargs: Any) -> MissionMachine:
-    """Attach the machine to `model` (which provides the condition/callback methods named above)."""
+    """Attach the machine to `model` (which provides the Condition/Callback methods named above)."""
     return MissionMachine(
         model=model,
         states=STATES,
         transitions=TRANSITIONS,
-        initial="idle",
+        initial=S.IDLE.value,
         queued=True,            # triggers fired from callbacks run after the current transition
         auto_transitions=False,  # only the rows above exist
         send_event=True,
@@ -170,5 +260,21 @@ def build(model: Any, **kwargs: Any) -> MissionMachine:
     )
 
 
-def log_phase_of(state: str) -> str | None:
-    return PHASE_OF_STATE.get(state, ("", None))[1]
+def log_phase_of(state: str) -> Log | None:
+    spec = SPEC.get(state)  # type: ignore[call-overload]  (a State is its name)
+    return spec.log if spec is not None else None
+
+
+def rows_leaving(state: str, trigger: str) -> list[dict[str, Any]]:
+    """The TRANSITIONS rows `trigger` can take from `state` (its own rows and its parents')."""
+    sources = {state}
+    head = state
+    while SEPARATOR in head:
+        head = head.rsplit(SEPARATOR, 1)[0]
+        sources.add(head)
+    out = []
+    for row in TRANSITIONS:
+        src = [row["source"]] if isinstance(row["source"], str) else row["source"]
+        if row["trigger"] == trigger and sources & set(src):
+            out.append(row)
+    return out

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import asyncio
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, Source, now_s, wrap_pi
-from sparo_mission.types import PositionTarget
+from sparo_mission.phases.base import PhaseContext, PhaseResult, Source, now_s, returns, wrap_pi
+from sparo_mission.types import PositionTarget, Trigger
 
 PERCH_LEAD_S = 1.0             # perch (contact watch) starts this long before T
 
@@ -34,12 +34,13 @@ def trajectory_source(traj, push_m: float, push_speed_m_s: float) -> Source:
     return source
 
 
+@returns(Trigger.ARRIVED, Trigger.FAILED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     st = ctx.state
     res = await ctx.plan(st.p_m, st.v_m_s, st.yaw_rad, target.anchor_m)
     if not res.ok:
-        return PhaseResult("failed", f"approach: no trajectory to {target.name!r} ({res.status})")
+        return PhaseResult(Trigger.FAILED, f"approach: no trajectory to {target.name!r} ({res.status})")
     traj = res.trajectory
     ctx.event("plan", target=target.name, status=res.status, duration_s=traj.duration_s,
               solve_time_s=getattr(res, "solve_time_s", None))
@@ -49,4 +50,4 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     ctx.stream(trajectory_source(traj, m.perch.push_above_anchor_m, m.planner.contact_speed_m_s))
     data.traj_started_s = now_s()
     await asyncio.sleep(max(0.0, traj.duration_s - PERCH_LEAD_S))
-    return PhaseResult("arrived")
+    return PhaseResult(Trigger.ARRIVED)

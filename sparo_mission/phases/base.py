@@ -4,24 +4,36 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Awaitable, Callable, Protocol
 
 from sparo_mission.frames import (  # noqa: F401  (re-exported for the phases)
     YawUnwrapper, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
 )
 from sparo_mission.mission.config import Mission, Target
-from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3, VehicleState
+from sparo_mission.types import (
+    ExitCode, Outcome, PositionTarget, RateThrustTarget, Setpoint, Trigger, Vec3, VehicleState,
+)
 
 Source = Callable[[float], Setpoint]
+Phase = Callable[["PhaseContext"], Awaitable["PhaseResult"]]
 
 TELEMETRY_PERIOD_S = 0.02   # phases look at telemetry at 50 Hz (the link streams >= 50 Hz)
 
 
 @dataclass(frozen=True)
 class PhaseResult:
-    event: str                       # trigger of the next transition (machine.TRANSITIONS)
+    trigger: Trigger                 # of the next transition (machine.TRANSITIONS)
     reason: str = ""
     data: dict[str, Any] = field(default_factory=dict)
+
+
+def returns(*triggers: Trigger) -> Callable[[Phase], Phase]:
+    """Declare the triggers a phase can return (`phase.triggers`): the machine must have a row
+    leaving each state the phase runs in for each of them (tests/unit/test_machine.py checks)."""
+    def declare(phase: Phase) -> Phase:
+        phase.triggers = frozenset(triggers)  # type: ignore[attr-defined]
+        return phase
+    return declare
 
 
 @dataclass
@@ -39,9 +51,33 @@ class MissionData:
     yaw_unwrapped_rad: float = 0.0   # continuous yaw at the end of yaw_open
     perched_yaw_rad: float | None = None  # heading of the level attitude held while attached
     aborting: bool = False
-    outcome: str = "completed"       # "completed" | "aborted" | "failed"
+    outcome: Outcome = Outcome.COMPLETED
     reason: str = ""
     exit_hint: int | None = None     # preflight: 2 (invalid input) or 3 (vehicle unusable)
+
+    def conclude(self, outcome: Outcome, reason: str | None = None, *, keep: bool = False,
+                 append: bool = False) -> None:
+        """The one place the mission's outcome is decided.
+
+        keep: only if nothing has ended the mission yet (still completed) - a mission that has
+        already failed or been aborted stays so, and keeps its reason. append: add `reason` to the
+        reason there is ("first; second"), whatever `keep` decided for the outcome."""
+        changed = not keep or self.outcome == Outcome.COMPLETED
+        if changed:
+            self.outcome = Outcome(outcome)
+        if reason is None:
+            return
+        if append:
+            self.reason = (self.reason + "; " if self.reason else "") + reason
+        elif changed:
+            self.reason = reason
+
+    def exit_code(self) -> ExitCode:
+        """The exit code of conventions.md: preflight's own (2, 3), else from the outcome."""
+        if self.exit_hint is not None:
+            return ExitCode(self.exit_hint)
+        return {Outcome.COMPLETED: ExitCode.OK, Outcome.ABORTED: ExitCode.ABORTED}.get(
+            self.outcome, ExitCode.FAILED_IN_FLIGHT)
 
 
 class FlightLogLike(Protocol):
@@ -77,7 +113,7 @@ class PhaseContext(Protocol):
 
     def stream(self, source: Source) -> None: ...   # replace what the streamer sends
     def stop_stream(self) -> None: ...              # send nothing more (pilot override, link lost)
-    def expect_modes(self, *modes: str) -> None: ...  # flight modes we asked for (override watch)
+    def watch_flight(self) -> None: ...             # from arming on: the pilot-override, link and battery monitors
     async def plan(self, p_m: Vec3, v_m_s: Vec3, yaw_rad: float, anchor_m: Vec3) -> Any: ...
     async def connect(self) -> None: ...           # connect the port (preflight)
     def event(self, event: str, **fields: Any) -> None: ...

@@ -10,12 +10,14 @@ open it: the mission fails and the reaction is to stay perched.
 from __future__ import annotations
 
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, hover_thrust_n, level_thrust, perched_heading, perched_thrust_n, ticks,
+    PhaseContext, PhaseResult, hover_thrust_n, level_thrust, perched_heading, perched_thrust_n, returns, ticks,
 )
+from sparo_mission.types import Trigger
 
 RAMP_S = 0.5
 
 
+@returns(Trigger.DWELLED, Trigger.FAILED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, target = ctx.mission, ctx.target
     hover = hover_thrust_n(ctx)
@@ -25,7 +27,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     async for t in ticks():
         if not ctx.state.armed:
             ctx.event("disarmed_while_perched", target=target.name, elapsed_s=t)
-            return PhaseResult("failed", "disarmed while perched (autopilot land detector?)")
+            return PhaseResult(Trigger.FAILED, "disarmed while perched (autopilot land detector?)")
         if t >= target.dwell_s:
-            return PhaseResult("dwelled")
+            return PhaseResult(Trigger.DWELLED)
     raise AssertionError("unreachable")

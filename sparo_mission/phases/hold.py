@@ -9,9 +9,11 @@
 from __future__ import annotations
 
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n, ticks, wait_for,
+    PhaseContext, PhaseResult, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n, returns, ticks,
+    wait_for,
 )
 from sparo_mission.phases.land import land_and_wait
+from sparo_mission.types import Outcome, Trigger
 
 SETTLED_M_S = 0.2
 STAY_RAMP_S = 1.0
@@ -39,30 +41,31 @@ async def _disarm_on_ground(ctx: PhaseContext) -> None:
             return
 
 
+@returns(Trigger.ENDED)
 async def disarm(ctx: PhaseContext) -> PhaseResult:
     await _disarm_on_ground(ctx)
-    return PhaseResult("ended")
+    return PhaseResult(Trigger.ENDED)
 
 
+@returns(Trigger.ENDED)
 async def hold_land(ctx: PhaseContext) -> PhaseResult:
     st = ctx.state
     if on_ground(ctx):
         await _disarm_on_ground(ctx)
-        return PhaseResult("ended")
+        return PhaseResult(Trigger.ENDED)
     if ctx.streaming and st.mode == "GUIDED":
         ctx.stream(hold_position(st.p_m, st.yaw_rad))   # stop the trajectory, hold here
     else:
-        ctx.expect_modes("GUIDED", "BRAKE")
         ctx.stop_stream()
         await ctx.port.hold()                             # BRAKE
     await wait_for(ctx, lambda s: norm(s.v_m_s) < SETTLED_M_S, ctx.mission.timeouts.hold_settle_s)
     rtl = ctx.mission.safety.abort_in_flight == "rtl"
     if not await land_and_wait(ctx, rtl=rtl):
-        ctx.data.outcome = "failed"
-        ctx.data.reason = (ctx.data.reason + "; " if ctx.data.reason else "") + "not landed in time"
-    return PhaseResult("ended")
+        ctx.data.conclude(Outcome.FAILED, "not landed in time", append=True)
+    return PhaseResult(Trigger.ENDED)
 
 
+@returns(Trigger.ENDED)
 async def stay(ctx: PhaseContext) -> PhaseResult:
     """Stay perched: thrust down to the perched level, guarded like the perch confirm.
 
@@ -81,21 +84,23 @@ async def stay(ctx: PhaseContext) -> PhaseResult:
         if z0 - st.p_m[2] > STAY_DROP_M:
             ctx.stream(hold_position(st.p_m, st.yaw_rad))
             ctx.event("stay_not_attached", drop_m=z0 - st.p_m[2])
-            ctx.data.outcome = "failed" if ctx.data.outcome == "completed" else ctx.data.outcome
+            ctx.data.conclude(Outcome.FAILED, keep=True)
             return await hold_land(ctx)
         if t >= STAY_RAMP_S + 0.5:
             break
     ctx.event("stay_perched", target=ctx.target.name, thrust_n=f_idle)
-    return PhaseResult("ended")
+    return PhaseResult(Trigger.ENDED)
 
 
+@returns(Trigger.ENDED)
 async def pilot(ctx: PhaseContext) -> PhaseResult:
     ctx.stop_stream()
-    return PhaseResult("ended")
+    return PhaseResult(Trigger.ENDED)
 
 
+@returns(Trigger.ENDED)
 async def lost(ctx: PhaseContext) -> PhaseResult:
     ctx.stop_stream()
     back = await wait_for(ctx, lambda s: s.link_ok, ctx.mission.timeouts.link_wait_s)
     ctx.event("link_back" if back else "link_not_back", mode=ctx.state.mode)
-    return PhaseResult("ended")
+    return PhaseResult(Trigger.ENDED)

@@ -7,7 +7,8 @@ that is not down yet. We only watch, and log the touchdown once for the report.
 """
 from __future__ import annotations
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, ticks
+from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, returns, ticks
+from sparo_mission.types import Outcome, Trigger
 
 LAND_SPEED_M_S = 0.5      # ArduCopter LAND_SPEED default; used only for the timeout
 TOUCHDOWN_M = 0.10
@@ -15,7 +16,6 @@ STILL_M_S = 0.10
 
 
 async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
-    ctx.expect_modes("GUIDED", "BRAKE", "RTL" if rtl else "LAND", "LAND")
     ctx.stop_stream()          # setpoints are ignored outside GUIDED; stop so no stale stream remains
     if rtl:
         await ctx.port.return_to_launch()
@@ -40,8 +40,9 @@ async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
     return False
 
 
+@returns(Trigger.LANDED, Trigger.FAILED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     if await land_and_wait(ctx):
-        return PhaseResult("landed")
-    ctx.data.outcome, ctx.data.reason = "failed", "land: not landed and disarmed in time"
-    return PhaseResult("failed", ctx.data.reason)
+        return PhaseResult(Trigger.LANDED)
+    ctx.data.conclude(Outcome.FAILED, "land: not landed and disarmed in time")
+    return PhaseResult(Trigger.FAILED, ctx.data.reason)

@@ -36,10 +36,10 @@ from __future__ import annotations
 
 import math
 
-from sparo_mission.types import RateThrustTarget, Setpoint, Vec3
+from sparo_mission.types import RateThrustTarget, Setpoint, Trigger, Vec3
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, Source, hold_position, hover_thrust_n, level_quat, level_thrust, norm, now_s,
-    sub, ticks, tip_m, wrap_pi,
+    returns, sub, ticks, tip_m, wrap_pi,
 )
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
@@ -107,6 +107,7 @@ def _record(st, err: Vec3, t_traj_s: float) -> dict:
             "tip_error_norm_m": norm(err), "t_traj_s": t_traj_s}
 
 
+@returns(Trigger.PERCHED, Trigger.MISSED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     traj = data.trajectory
@@ -158,7 +159,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             ctx.stream(hold_position(st.p_m, st.yaw_rad))      # catch it where it is
             ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
                       speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
-            return PhaseResult("missed", why)
+            return PhaseResult(Trigger.MISSED, why)
 
     # contact: from now on never a position target until released (a pendulum about the target)
     ctx.stream(level_thrust(ascent_thrust, ascent_thrust, 0.0, yaw_final))
@@ -180,9 +181,9 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             ctx.stream(hold_position(st.p_m, st.yaw_rad))
             data.attached = False
             ctx.event("confirm_failed", target=target.name, drop_m=drop)
-            return PhaseResult("missed", f"confirm failed: dropped {drop:.2f} m at reduced thrust")
+            return PhaseResult(Trigger.MISSED, f"confirm failed: dropped {drop:.2f} m at reduced thrust")
         if t >= m.perch.confirm_duration_s:
             break
     data.perched_yaw_rad = yaw_final
     ctx.event("perch_confirmed", target=target.name, z_m=ctx.state.p_m[2], thrust_n=low)
-    return PhaseResult("perched")
+    return PhaseResult(Trigger.PERCHED)

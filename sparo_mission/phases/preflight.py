@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import math
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult
+from sparo_mission.phases.base import PhaseContext, PhaseResult, returns
+from sparo_mission.types import Outcome, Trigger
 
 
+@returns(Trigger.READY, Trigger.UNUSABLE)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data = ctx.mission, ctx.data
     target = m.targets[0]
@@ -44,11 +46,10 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     battery = ctx.state.battery_pct
     if not math.isnan(battery) and battery < m.safety.min_battery_pct:
         return _unusable(ctx, 3, f"battery {battery:.0f} % below {m.safety.min_battery_pct:.0f} %")
-    return PhaseResult("ready")
+    return PhaseResult(Trigger.READY)
 
 
 def _unusable(ctx: PhaseContext, code: int, reason: str) -> PhaseResult:
     ctx.data.exit_hint = code
-    ctx.data.outcome = "failed"
-    ctx.data.reason = reason
-    return PhaseResult("unusable", reason)
+    ctx.data.conclude(Outcome.FAILED, reason)
+    return PhaseResult(Trigger.UNUSABLE, reason)

@@ -6,10 +6,14 @@ pressing thrust (base.PRESS_THRUST_FRACTION) so the claws stay on the target.
 """
 from __future__ import annotations
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, YawRamp, level_thrust, press_thrust_n, ticks, wrap_pi
+from sparo_mission.phases.base import (
+    PhaseContext, PhaseResult, YawRamp, level_thrust, press_thrust_n, returns, ticks, wrap_pi,
+)
 from sparo_mission.phases.yaw_open import YAW_LEAD_MAX_RAD
+from sparo_mission.types import Trigger
 
 
+@returns(Trigger.UNWOUND)
 async def run(ctx: PhaseContext) -> PhaseResult:
     r = ctx.mission.release
     press = press_thrust_n(ctx)          # claws kept on the target while the cable unwinds
@@ -21,4 +25,4 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             break
     ctx.stream(level_thrust(press, press, 0.0, wrap_pi(ctx.state.yaw_rad)))
     ctx.event("unwound", target=ctx.target.name, t_unwind_s=t_r)
-    return PhaseResult("unwound")
+    return PhaseResult(Trigger.UNWOUND)

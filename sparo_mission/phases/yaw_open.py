@@ -24,8 +24,9 @@ import math
 
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, YawRamp, YawUnwrapper, level_thrust, now_s, perched_heading, perched_thrust_n,
-    press_thrust_n, ticks, wrap_pi,
+    press_thrust_n, returns, ticks, wrap_pi,
 )
+from sparo_mission.types import Outcome, Trigger
 
 # Heading lead of the yaw target over the measured heading at most: ATC_ANG_YAW_P (4.5/s) times
 # this (20 deg -> 1.6 rad/s on top of the feed-forward) saturates the yaw torque at a stall.
@@ -72,6 +73,7 @@ class StallDetector:
         return None
 
 
+@returns(Trigger.OPENED, Trigger.NOT_OPENED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     r = m.release
@@ -110,20 +112,20 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             ctx.event("opening_jammed", target=target.name, yaw_wound_rad=wound, stall_onset_s=onset,
                       expected_yaw_rad=r.expected_yaw_rad, yaw_tolerance_rad=r.yaw_tolerance_rad)
             ctx.event("not_opened", target=target.name, reason=why, yaw_wound_rad=wound, elapsed_s=t)
-            data.outcome, data.reason = "failed", f"gripper did not open: {why}"
-            return PhaseResult("not_opened", data.reason)
+            data.conclude(Outcome.FAILED, f"gripper did not open: {why}")
+            return PhaseResult(Trigger.NOT_OPENED, data.reason)
         if onset is not None:
             stop_yawing()
             data.t_open_s = onset
             data.yaw_unwrapped_rad = yaw
             ctx.event("opened", target=target.name, t_open_s=onset, yaw_wound_rad=wound,
                       stall_time_s=r.stall_time_s)
-            return PhaseResult("opened")
+            return PhaseResult(Trigger.OPENED)
         if wound > r.max_yaw_rad or t > r.max_time_s:
             stop_yawing()
             why = (f"wound {wound:.2f} rad > max_yaw_rad {r.max_yaw_rad:.2f}" if wound > r.max_yaw_rad
                    else f"no stall within max_time_s {r.max_time_s:.1f} s")
             ctx.event("not_opened", target=target.name, reason=why, yaw_wound_rad=wound, elapsed_s=t)
-            data.outcome, data.reason = "failed", f"gripper did not open: {why}"
-            return PhaseResult("not_opened", data.reason)
+            data.conclude(Outcome.FAILED, f"gripper did not open: {why}")
+            return PhaseResult(Trigger.NOT_OPENED, data.reason)
     raise AssertionError("unreachable")

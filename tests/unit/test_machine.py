@@ -15,10 +15,10 @@ from helpers.fake_vehicle import FakePlanner, fast_mission
 from helpers.flights import CONVENTION_PHASES, NOMINAL, events, fly, phases, until_state
 
 from sparo_mission.execution import machine as table
-from sparo_mission.execution.executor import PHASE_RUN
-from sparo_mission.phases.base import YawUnwrapper, wrap_pi
+from sparo_mission.execution.executor import MissionModel, error_trigger
+from sparo_mission.phases.base import MissionData, YawUnwrapper, wrap_pi
 from sparo_mission.phases.yaw_open import StallDetector
-from sparo_mission.types import ExitCode
+from sparo_mission.types import ExitCode, Outcome, Trigger
 
 
 # ============================================================================ the table itself
@@ -42,11 +42,11 @@ def test_every_leaf_state_has_a_phase_and_a_log_name_from_conventions():
     for leaf in _leaves():
         if leaf == "idle":
             continue
-        assert leaf in table.PHASE_OF_STATE, leaf
+        assert leaf in table.SPEC, leaf
         log_name = table.log_phase_of(leaf)
         assert log_name is None or log_name in CONVENTION_PHASES, leaf
         if leaf != table.FINAL_STATE:
-            assert leaf in PHASE_RUN, leaf
+            assert table.SPEC[leaf].run is not None, leaf
 
 
 def test_every_transition_names_existing_states():
@@ -68,18 +68,81 @@ def test_abort_is_handled_in_every_state_but_done():
         assert leaf in srcs or leaf.split(".")[0] in srcs, leaf
 
 
+def _phase_modules():
+    return sorted({spec.run.__module__ for spec in table.SPEC.values() if spec.run is not None})
+
+
+def test_the_vocabulary_is_declared_once_and_the_table_uses_only_it():
+    m = table.build(_TableModel())
+    assert set(m.get_nested_state_names()) == {s.value for s in table.State}
+    for row in table.TRANSITIONS:
+        assert row["trigger"] in set(Trigger), row
+        for key in ("conditions", "unless"):
+            names = [row[key]] if isinstance(row.get(key), str) else row.get(key, [])
+            assert set(names) <= set(table.Condition), row
+        assert row.get("before") is None or row["before"] in set(table.Callback), row
+    for name in [*table.Condition, *table.Callback]:
+        assert callable(getattr(MissionModel, name, None)), name
+    assert set(table.SPEC) == set(table.State) - {table.State.IDLE, table.State.RELEASE, table.State.ABORT}
+
+
+def test_every_trigger_a_phase_can_return_has_a_row_leaving_its_state():
+    for state, spec in table.SPEC.items():
+        if spec.run is None:
+            continue
+        declared = spec.run.triggers            # phases.base.returns(...)
+        assert declared, state
+        for trigger in {*declared, error_trigger(state)}:   # and what a phase that raised ends in
+            assert table.rows_leaving(state, trigger), f"{state}: no row for {trigger}"
+
+
+@pytest.mark.parametrize("module", _phase_modules())
+def test_a_phase_module_returns_only_the_triggers_its_phases_declare(module):
+    """Every PhaseResult(Trigger.X) in the source is declared by @returns, and every declared one
+    is returned somewhere."""
+    import ast
+    import importlib
+    import inspect
+
+    mod = importlib.import_module(module)
+    returned = set()
+    for node in ast.walk(ast.parse(inspect.getsource(mod))):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "PhaseResult":
+            arg = node.args[0]
+            assert isinstance(arg, ast.Attribute) and getattr(arg.value, "id", None) == "Trigger", ast.dump(arg)
+            returned.add(Trigger[arg.attr])
+    declared = set().union(*(f.triggers for f in vars(mod).values()
+                             if callable(f) and getattr(f, "__module__", None) == module and hasattr(f, "triggers")))
+    assert returned == declared
+
+
+def test_the_outcome_is_decided_in_one_place():
+    d = MissionData()
+    assert d.outcome == Outcome.COMPLETED and d.exit_code() == ExitCode.OK
+    d.conclude(Outcome.FAILED, "first", keep=True)
+    assert (d.outcome, d.reason) == (Outcome.FAILED, "first")
+    d.conclude(Outcome.ABORTED, "operator", keep=True)            # a failed mission stays failed
+    assert (d.outcome, d.reason) == (Outcome.FAILED, "first") and d.exit_code() == ExitCode.FAILED_IN_FLIGHT
+    d.conclude(Outcome.FAILED, "second", keep=True, append=True)
+    assert d.reason == "first; second"
+    d.conclude(Outcome.ABORTED, "pilot override")                 # unconditional
+    assert (d.outcome, d.reason) == (Outcome.ABORTED, "pilot override") and d.exit_code() == ExitCode.ABORTED
+    d.exit_hint = 3
+    assert d.exit_code() == ExitCode.VEHICLE_UNUSABLE
+
+
 class _TableModel:
     """Conditions as plain switches, callbacks as no-ops: to walk the table row by row."""
 
     def __init__(self, **conds):
-        self.c = {"has_next_target": False, "aborting": False, "can_retry": True, "attached": False,
-                  "perched_reaction_is_stay": True, "opening_reaction_is_finish": True, **conds}
+        self.c = {**{c.value: False for c in table.Condition}, "can_retry": True, "perched_reaction_is_stay": True,
+                  "opening_reaction_is_finish": True, **conds}
 
     def __getattr__(self, name):
         c = self.__dict__.get("c", {})
         if name in c:
             return lambda ev: c[name]
-        if name in ("next_target", "count_retry", "give_up", "note_abort", "note_override", "note_link_lost"):
+        if name in set(table.Callback):
             return lambda ev: None
         raise AttributeError(name)
 
