@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sparo_mission.mission.config import Mission
-from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import ExitCode
 
 Echo = Callable[[str], None]
@@ -75,7 +74,6 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
     from sparo_mission.control.server import ControlServer
     from sparo_mission.execution.executor import Executor
     from sparo_mission.log.flightlog import FlightLog
-    from sparo_mission.status import feed
 
     log_dir = Path(log_dir) if log_dir is not None else default_log_dir()
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -91,7 +89,6 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
     code = ExitCode.FAILED_IN_FLIGHT
     view = _status_view(echo).start()
     say = view.echo if echo else None
-    feed_task: asyncio.Task | None = None
     tlog_path = log_dir / "flight.tlog"
     tlog_logged: list[bool] = []
 
@@ -115,10 +112,9 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
         ex = Executor(mission, port, log, planner, connect_url=connect_url,
                       connect_timeout_s=connect_timeout_s, observer=view, on_end=log_tlog,
                       configure_parameters=configure_parameters)
-        feed_task = asyncio.create_task(feed(view, ex), name="status-feed")
         if control:
             server = ControlServer(on_abort=lambda: ex.request_abort("operator (control socket)"),
-                                   on_status=view.snapshot)
+                                   on_status=lambda: ex.snapshot().as_dict())
             try:
                 path = await server.start()
                 log.event("control_socket", path=str(path))
@@ -143,7 +139,6 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
         if say:
             say(f"error: {type(exc).__name__}: {exc}")
     finally:
-        await cancel_and_wait(feed_task)
         for sig in signals_installed:
             loop.remove_signal_handler(sig)
         if server is not None:

@@ -28,6 +28,7 @@ from sparo_mission.execution.streamer import SetpointStreamer
 from sparo_mission.execution.watchdog import Watchdog
 from sparo_mission.frames import point_body_to_world
 from sparo_mission.execution.machine import SPEC, State
+from sparo_mission.execution.status import StatusBoard, StatusSnapshot
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.phases.base import MissionData, Phase, PhaseResult, Source, level_quat, perched_thrust_for
 from sparo_mission.tasks import cancel_and_wait
@@ -41,6 +42,7 @@ _log = logging.getLogger(__name__)
 _QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
 
 MONITOR_PERIOD_S = 0.02
+STATUS_PERIOD_S = 0.1       # the observer (live view) gets a snapshot this often
 TELEMETRY_POLL_S = 0.01
 LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartbeat timeout
 BATTERY_LOW_FOR_S = 2.0
@@ -222,8 +224,9 @@ class Executor:
         self.connect_timeout_s = connect_timeout_s
         # dry run: bring the simulated vehicle's parameters to the required values before the checks
         self.configure_parameters = configure_parameters
-        # live status (duck-typed: on_phase(name, target=None, **fields), on_event(name, **fields),
-        # e.g. sparo_mission.status.StatusView); told every phase line and every shown event
+        # live status (duck-typed, e.g. sparo_mission.status.StatusView): on_phase(name, target=None,
+        # **fields) and on_event(name, **fields) for every phase line and every shown event, and
+        # on_status(snapshot dict) every STATUS_PERIOD_S (if it has it)
         self.observer = observer
         # called once after the stream has stopped, before the result line (the last line of the
         # log): run_mission logs the link capture there
@@ -251,6 +254,7 @@ class Executor:
         self._once: set[str] = set()
         self._connected = False
         self.phases_seen: list[str] = []
+        self._board = StatusBoard()
 
     # ------------------------------------------------------------------------------ public API
     @property
@@ -265,7 +269,8 @@ class Executor:
         self.streamer.start()
         self.watchdog.start()
         monitors = [asyncio.create_task(c(), name=c.__name__) for c in
-                    (self._log_telemetry, self._watch_mode, self._watch_link, self._watch_battery)]
+                    (self._log_telemetry, self._watch_mode, self._watch_link, self._watch_battery,
+                     self._publish_status)]
         try:
             await self.model.trigger(Trigger.START.value)
             while self.model.state != table.FINAL_STATE:
@@ -290,6 +295,7 @@ class Executor:
             except Exception:  # noqa: BLE001 - the result line must be written
                 _log.exception("on_end failed")
         self.log.result(self.data.outcome, self.data.reason or self.data.outcome)
+        self._observe_status()                 # the final snapshot: done, with the outcome
         return self.exit_code()
 
     def exit_code(self) -> ExitCode:
@@ -304,20 +310,12 @@ class Executor:
     def request_abort_nowait(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED) -> None:
         self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome}))
 
-    def status(self) -> dict[str, Any]:
-        st = self.port.state
-        return {
-            "mission": self.mission.name,
-            "state": self.model.state,
-            "phase": table.log_phase_of(self.model.state),
-            "target": self.target.name,
-            "t_s": round(self.log.now_s(), 3),
-            "outcome": self.data.outcome,
-            "reason": self.data.reason,
-            "aborting": self.data.aborting,
-            "mode": st.mode, "armed": st.armed, "in_air": st.in_air,
-            "p_m": [round(x, 3) for x in st.p_m], "battery_pct": None if math.isnan(st.battery_pct) else st.battery_pct,
-        }
+    def snapshot(self) -> StatusSnapshot:
+        """The live status now (execution/status.py): what the control socket serves for
+        `sparo-mission status` and the live view draws."""
+        return self._board.snapshot(now_s=self.clock(), t_s=self.log.now_s(), mission=self.mission.name,
+                                    state=self.model.state, target=self.target.name, sent=self.streamer.sent,
+                                    vehicle=self.port.state, data=self.data)
 
     def attached(self) -> bool:
         """The vehicle hangs from (or may be held by) its target: contact seen, or a perched state."""
@@ -365,6 +363,7 @@ class Executor:
         self.log.event(event, **fields)
         if event in _QUIET_EVENTS:
             return
+        self._board.on_event(event, self.log.now_s(), fields)
         self._observe("on_event", event, **fields)
 
     def _observe(self, method: str, name: str, **fields: Any) -> None:
@@ -374,6 +373,15 @@ class Executor:
             getattr(self.observer, method)(name, t_s=self.log.now_s(), **fields)
         except Exception:  # noqa: BLE001 - a status display must never take the flight down
             _log.exception("status observer %s(%s) failed", method, name)
+
+    def _observe_status(self) -> None:
+        on_status = getattr(self.observer, "on_status", None)
+        if on_status is None:
+            return
+        try:
+            on_status(self.snapshot().as_dict())
+        except Exception:  # noqa: BLE001 - a status display must never take the flight down
+            _log.exception("status observer on_status failed")
 
     # ------------------------------------------------------------------------ machine callbacks
     async def _on_enter(self, name: State, ev) -> None:
@@ -397,6 +405,7 @@ class Executor:
 
     def _log_phase(self, log_name: FlightPhase, fields: dict[str, Any]) -> None:
         self.log.phase(log_name, **fields)
+        self._board.on_phase(log_name, self.clock())
         self._observe("on_phase", log_name, **fields)
         self.phases_seen.append(log_name)
 
@@ -515,6 +524,11 @@ class Executor:
             self._watching = False
             self.event("pilot_override", mode=st.mode, state=self.model.state)
             self._post_once("override", Trigger.OVERRIDE, mode=st.mode)
+
+    async def _publish_status(self) -> None:
+        while True:
+            self._observe_status()
+            await asyncio.sleep(STATUS_PERIOD_S)
 
     async def _watch_link(self) -> None:
         lost_since = None

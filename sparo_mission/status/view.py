@@ -1,42 +1,25 @@
 """Live mission status for `run` / `dry-run`, and the one-shot text of `sparo-mission status`.
 
-The executor feeds a `StatusView`:
+The executor tells a `StatusView` what it writes and what it knows:
 
     view = StatusView()                 # rich Live view on a TTY, plain lines otherwise
     view.start()                        # or `with StatusView() as view:`
     view.on_phase("approach", target="branch-1")        # each phase line written to flight.jsonl
-    view.on_event("contact", tip_error_m=0.012)         # each event written to flight.jsonl
-    view.on_tick(snapshot)              # any rate (e.g. 10 Hz): stores the dict, renders nothing
+    view.on_event("contact", tip_error_m=0.012)         # each event shown to the operator
+    view.on_status(snapshot)            # the executor's snapshot (10 Hz): stores it, renders nothing
     view.echo("free-form line")         # e.g. as the executor's `echo` callback
     view.stop()
 
-None of these calls renders or blocks: `on_tick` stores a reference, `on_phase`/`on_event`
-append to a bounded deque (and, without a TTY, write one short line). The rich view is redrawn
-by rich's own refresh thread at `refresh_hz` (<= 4 Hz), so the 100 Hz stream never waits for the
-terminal. `view.snapshot()` is the merged dict that the control socket should return for
-`sparo-mission status`, which prints it with `format_status(snapshot)`.
-
-Snapshot keys (all optional; unknown keys are ignored, missing ones shown as "-"):
-
-    mission          str    mission name
-    state            str    machine state, e.g. "release.yaw_open"
-    phase            str    phase name of conventions.md, e.g. "yaw_open"
-    target           str    current target name
-    t_s              float  mission time [s]
-    time_in_phase_s  float  time since the phase began [s] (the view fills it from on_phase)
-    progress         float  progress along the current trajectory, 0..1 (None: no trajectory)
-    setpoint_rate_hz float  measured setpoint send rate [Hz]; or give the cumulative count
-    setpoints_sent   int      `setpoints_sent` and the view derives the rate between ticks
-    link_age_s       float  age of the newest telemetry message [s]
-    battery_pct      float  battery remaining [%]
-    mode, armed, in_air     autopilot mode name, bool, bool
-    p_m              [x,y,z] ENU position [m]
-    outcome, reason, aborting   as the executor reports them
-    events           list of {"t": float, "event": str, ...fields} - the last few, newest last
+The view computes nothing: the snapshot (sparo_mission.execution.status, `Executor.snapshot()`)
+is what it draws, and the same snapshot is what the control socket serves for `sparo-mission
+status`, which prints it with `format_status(snapshot)`. None of these calls renders or blocks:
+`on_status` stores a reference, `on_phase`/`on_event` write one short line without a TTY (and
+print above the panel with one). The rich view is redrawn by rich's own refresh thread at
+`refresh_hz` (<= 4 Hz), so the 100 Hz stream never waits for the terminal. Missing snapshot
+keys are shown as "-".
 """
 from __future__ import annotations
 
-import collections
 import math
 import sys
 import threading
@@ -46,12 +29,6 @@ from pathlib import Path
 from typing import IO, Any
 
 from sparo_mission.log.formatting import format_fields
-
-SNAPSHOT_KEYS = (
-    "mission", "state", "phase", "target", "t_s", "time_in_phase_s", "progress", "setpoint_rate_hz",
-    "setpoints_sent", "link_age_s", "battery_pct", "mode", "armed", "in_air", "p_m", "outcome",
-    "reason", "aborting", "events",
-)
 
 # Thresholds for colour in the live view (why: what an operator must notice at a glance).
 RATE_WARN_HZ = 90.0        # the stream is 100 Hz; below 90 something is starving it
@@ -121,8 +98,8 @@ class StatusView:
     """Live status: a rich view when `stream` is a terminal, one line per phase/event otherwise."""
 
     def __init__(self, stream: IO[str] | None = None, *, tty: bool | None = None,
-                 refresh_hz: float = 2.0, max_events: int = MAX_EVENTS,
-                 clock: Callable[[], float] = time.monotonic, console: Any = None) -> None:
+                 refresh_hz: float = 2.0, clock: Callable[[], float] = time.monotonic,
+                 console: Any = None) -> None:
         self._stream = stream if stream is not None else sys.stdout
         if tty is None:
             isatty = getattr(self._stream, "isatty", None)
@@ -131,15 +108,9 @@ class StatusView:
         self.refresh_hz = min(float(refresh_hz), 4.0)     # never redraw faster than 4 Hz
         self._clock = clock
         self._t0_s = clock()
-        self._lock = threading.Lock()                      # events/phases: loop writes, render thread reads
-        self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=max_events)
-        self._phases: list[str] = []
-        self._phase: str | None = None
-        self._target: str | None = None
-        self._phase_start_s = self._t0_s
-        self._tick: Mapping[str, Any] = {}
-        self._rate_ref: tuple[float, float] | None = None  # (clock, setpoints_sent) for the derived rate
-        self._rate_hz: float | None = None
+        self._lock = threading.Lock()                      # phases: loop writes, render thread reads
+        self._phases: list[str] = []                       # the phase lines shown
+        self._status: Mapping[str, Any] = {}
         self._console = console
         self._live: Any = None
 
@@ -174,18 +145,11 @@ class StatusView:
         t = fields.get("t_s", fields.get("t"))
         if isinstance(t, (int, float)):
             return float(t)
-        tick_t = self._tick.get("t_s")
-        if isinstance(tick_t, (int, float)):
-            return float(tick_t) + (self._clock() - self._tick_clock_s)
         return self._clock() - self._t0_s
-
-    _tick_clock_s = 0.0
 
     def on_phase(self, name: str, target: str | None = None, **fields: Any) -> None:
         t = self._t(fields)
         with self._lock:
-            self._phase, self._target = name, target
-            self._phase_start_s = self._clock()
             self._phases.append(name)
         if not self.tty:
             extra = format_fields(fields, skip=("t", "t_s", "event", "kind"))
@@ -197,10 +161,8 @@ class StatusView:
                                      highlight=False)
 
     def on_event(self, name: str, **fields: Any) -> None:
-        t = self._t(fields)
-        ev = {"t": round(t, 3), "event": name, **{k: v for k, v in fields.items() if k not in ("t", "t_s")}}
-        with self._lock:
-            self._events.append(ev)
+        ev = {"t": round(self._t(fields), 3), "event": name,
+              **{k: v for k, v in fields.items() if k not in ("t", "t_s")}}
         if not self.tty:
             self._line(format_event(ev, label="event"))
         elif self._live is not None:
@@ -214,35 +176,15 @@ class StatusView:
         elif self._live is not None:
             self._live.console.print(text, markup=False, highlight=False)
 
-    def on_tick(self, snapshot: Mapping[str, Any]) -> None:
-        now = self._clock()
-        sent = snapshot.get("setpoints_sent")
-        if "setpoint_rate_hz" not in snapshot and isinstance(sent, (int, float)):
-            ref = self._rate_ref
-            if ref is None or now - ref[0] >= 1.0:           # a rate over >= 1 s, not per tick noise
-                if ref is not None and now > ref[0]:
-                    self._rate_hz = (sent - ref[1]) / (now - ref[0])
-                self._rate_ref = (now, float(sent))
-        self._tick_clock_s = now
-        self._tick = snapshot                                 # one reference swap; render copies
+    def on_status(self, snapshot: Mapping[str, Any]) -> None:
+        """The executor's newest snapshot: what the panel draws (one reference swap)."""
+        self._status = snapshot
 
     # -- reading ------------------------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any]:
-        """Everything known now, with the keys of the module docstring (JSON-serialisable if the
-        ticks are): what the control socket returns for `sparo-mission status`."""
-        snap = dict(self._tick)
-        with self._lock:
-            events = list(self._events)
-            phase, target, start = self._phase, self._target, self._phase_start_s
-        if phase is not None:
-            snap["phase"] = phase
-            if target is not None:
-                snap.setdefault("target", target)
-            snap["time_in_phase_s"] = round(self._clock() - start, 3)
-        if "setpoint_rate_hz" not in snap and self._rate_hz is not None:
-            snap["setpoint_rate_hz"] = round(self._rate_hz, 1)
-        snap["events"] = events
-        return snap
+    @property
+    def status(self) -> Mapping[str, Any]:
+        """The newest snapshot it was given."""
+        return self._status
 
     @property
     def phases(self) -> list[str]:
@@ -250,14 +192,14 @@ class StatusView:
             return list(self._phases)
 
     def render(self) -> Any:
-        """The rich renderable of the current snapshot (called by rich's refresh thread)."""
+        """The rich renderable of the newest snapshot (called by rich's refresh thread)."""
         from rich.console import Group
         from rich.panel import Panel
         from rich.progress_bar import ProgressBar
         from rich.table import Table
         from rich.text import Text
 
-        s = self.snapshot()
+        s = self._status
         grid = Table.grid(padding=(0, 2))
         grid.add_column(style="bold", justify="right")
         grid.add_column()
@@ -291,11 +233,10 @@ class StatusView:
         if s.get("mode") is not None:
             grid.add_row("vehicle", f"{s.get('mode')}  {'armed' if s.get('armed') else 'disarmed'}"
                          f"  {'in air' if s.get('in_air') else 'on ground'}")
-        with self._lock:
-            trail = list(self._phases)[-8:]
+        trail = list(s.get("phases") or [])[-8:]
         if trail:
             grid.add_row("phases", Text(" > ".join(trail), style="dim"))
-        events = Text("\n".join(format_event(e) for e in s["events"]) or "-")
+        events = Text("\n".join(format_event(e) for e in list(s.get("events") or [])[-MAX_EVENTS:]) or "-")
         title = f"sparo-mission {s.get('mission') or ''}".strip()
         return Panel(Group(grid, Text("last events", style="bold"), events), title=title, expand=False)
 

@@ -1,21 +1,17 @@
-"""Live status: plain line-per-event mode off a terminal, the rich view on one, the status text."""
+"""Live status: the executor's snapshot (execution/status.py), the view that draws it (plain lines off a
+terminal, the rich panel on one), the status text."""
 import io
 import json
 import time
 
 from rich.console import Console
 
+from sparo_mission.execution.status import SNAPSHOT_KEYS, StatusBoard
+from sparo_mission.phases.base import MissionData
 from sparo_mission.status import StatusView, format_status, replay_log
+from sparo_mission.types import VehicleState
 
 PHASES = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
-
-
-class FakeClock:
-    def __init__(self):
-        self.t = 100.0
-
-    def __call__(self):
-        return self.t
 
 
 def test_plain_mode_prints_phases_in_order_one_line_each():
@@ -27,7 +23,7 @@ def test_plain_mode_prints_phases_in_order_one_line_each():
             view.on_phase(phase, target="branch-1" if phase in ("approach", "perch") else None, t_s=float(i))
             if phase == "perch":
                 view.on_event("contact", t_s=i + 0.5, tip_error_m=0.012, speed_m_s=0.21)
-            view.on_tick({"phase": phase, "t_s": float(i), "setpoint_rate_hz": 100.0})
+            view.on_status({"phase": phase, "t_s": float(i), "setpoint_rate_hz": 100.0})
         view.echo("vehicle: GUIDED")
     lines = [line for line in out.getvalue().splitlines() if line != "vehicle: GUIDED"]
     assert "vehicle: GUIDED" in out.getvalue()
@@ -39,19 +35,25 @@ def test_plain_mode_prints_phases_in_order_one_line_each():
     assert len(lines) == len(PHASES) + 1                              # ticks print nothing
 
 
-def test_snapshot_merges_ticks_phase_time_events_and_derived_rate():
-    clock = FakeClock()
-    view = StatusView(io.StringIO(), clock=clock)
-    view.on_phase("approach", target="branch-1")
-    view.on_tick({"mission": "m", "t_s": 12.0, "setpoints_sent": 1000, "battery_pct": 80.0})
-    clock.t += 2.0
-    view.on_tick({"mission": "m", "t_s": 14.0, "setpoints_sent": 1200, "battery_pct": 80.0, "link_age_s": 0.03})
-    view.on_event("plan", status="solved")
-    snap = view.snapshot()
+def _snapshot(board, now_s, sent, *, state="approach", stamp_s=None, data=None, battery_pct=80.0):
+    vehicle = VehicleState(stamp_s=now_s - 0.03 if stamp_s is None else stamp_s, battery_pct=battery_pct,
+                           mode="GUIDED", armed=True, in_air=True, p_m=(1.0, 2.0, 3.0))
+    return board.snapshot(now_s=now_s, t_s=now_s - 88.0, mission="m", state=state, target="branch-1",
+                          sent=sent, vehicle=vehicle, data=data or MissionData()).as_dict()
+
+
+def test_snapshot_has_the_phase_time_events_and_the_measured_rate():
+    board = StatusBoard()
+    board.on_phase("approach", 100.0)
+    _snapshot(board, 100.0, 1000)
+    board.on_event("plan", 14.0, {"status": "solved"})
+    snap = _snapshot(board, 102.0, 1200)
     assert snap["phase"] == "approach" and snap["target"] == "branch-1"
-    assert snap["time_in_phase_s"] == 2.0
-    assert snap["setpoint_rate_hz"] == 100.0
-    assert snap["events"][-1]["event"] == "plan"
+    assert snap["time_in_phase_s"] == 2.0 and snap["t_s"] == 14.0
+    assert snap["setpoint_rate_hz"] == 100.0 and snap["setpoints_sent"] == 1200
+    assert snap["events"][-1] == {"t": 14.0, "event": "plan", "status": "solved"}
+    assert snap["link_age_s"] == 0.03 and snap["p_m"] == [1.0, 2.0, 3.0] and snap["phases"] == ["approach"]
+    assert set(snap) == set(SNAPSHOT_KEYS)
     json.dumps(snap)                                                  # what the control socket sends
 
 
@@ -75,7 +77,7 @@ def test_rich_view_renders_on_a_terminal():
     with view:
         view.on_phase("perch", target="branch-1")
         view.on_event("contact", tip_error_m=0.01)
-        view.on_tick({"mission": "branch-perch", "progress": 0.9, "setpoint_rate_hz": 55.0,
+        view.on_status({"mission": "branch-perch", "progress": 0.9, "setpoint_rate_hz": 55.0,
                       "link_age_s": 0.9, "battery_pct": 20.0, "mode": "GUIDED", "armed": True, "in_air": True})
     text = buf.getvalue()
     for part in ("perch", "branch-1", "contact", "90%", "55.0 Hz", "0.90 s", "20%", "GUIDED"):
@@ -88,7 +90,7 @@ def test_feeding_is_cheap():
     t0 = time.perf_counter()
     for i in range(10_000):
         snap = {"phase": "approach", "setpoints_sent": i}
-        view.on_tick(snap)
+        view.on_status(snap)
     per_call_s = (time.perf_counter() - t0) / 10_000
     assert per_call_s < 20e-6                                        # vs a 10 ms stream period
 
@@ -108,30 +110,31 @@ def test_replay_of_a_flight_log(tmp_path):
     assert "abort_requested" in out.getvalue()
 
 
-def test_executor_snapshot_and_feed():
-    import asyncio
+def test_snapshot_progress_along_the_trajectory_and_unknowns_as_none():
     from types import SimpleNamespace
 
-    from sparo_mission.status import executor_snapshot, feed
+    data = MissionData(trajectory=SimpleNamespace(duration_s=4.0), traj_started_s=99.0)
+    snap = _snapshot(StatusBoard(), 100.0, 420, data=data, battery_pct=float("nan"))
+    assert snap["progress"] == 0.25 and snap["battery_pct"] is None
+    assert snap["phase"] is None and snap["time_in_phase_s"] is None and snap["setpoint_rate_hz"] is None
+    assert _snapshot(StatusBoard(), 100.0, 420, data=data, state="dwell")["progress"] is None
+    assert _snapshot(StatusBoard(), 100.0, 420, stamp_s=0.0)["link_age_s"] is None     # no telemetry yet
+    assert snap["outcome"] == "completed" and type(snap["outcome"]) is str
 
-    now = time.monotonic()
-    ex = SimpleNamespace(
-        status=lambda: {"mission": "m", "state": "approach", "phase": "approach", "battery_pct": float("nan")},
-        streamer=SimpleNamespace(sent=420),
-        port=SimpleNamespace(state=SimpleNamespace(stamp_s=now - 0.05)),
-        data=SimpleNamespace(trajectory=SimpleNamespace(duration_s=4.0), traj_started_s=now - 1.0))
-    snap = executor_snapshot(ex)
-    assert snap["setpoints_sent"] == 420 and snap["battery_pct"] is None
-    assert 0.04 <= snap["link_age_s"] < 1.0 and 0.24 <= snap["progress"] <= 0.5
-    broken = SimpleNamespace(status=lambda: 1 / 0)
-    assert executor_snapshot(broken) == {"progress": None}
 
-    view = StatusView(io.StringIO())
+async def test_the_view_draws_the_executors_snapshot(tmp_path):
+    from helpers.flights import NOMINAL, fly
 
-    async def run():
-        task = asyncio.create_task(feed(view, ex, period_s=0.01))
-        await asyncio.sleep(0.05)
-        task.cancel()
-
-    asyncio.run(run())
-    assert view.snapshot()["mission"] == "m"
+    out = io.StringIO()
+    view = StatusView(out)
+    statuses = []
+    view_on_status = view.on_status
+    view.on_status = lambda snap: (statuses.append(snap), view_on_status(snap))
+    code, ex, v, lines = await fly(tmp_path, observer=view)
+    assert code == 0 and view.phases == NOMINAL
+    assert view.status["state"] == "done" and view.status["outcome"] == "completed"
+    assert view.status["phases"] == NOMINAL
+    dwell = [x for x in statuses if x["state"] == "dwell"]
+    assert dwell and dwell[-1]["target"] == "branch-1" and dwell[-1]["phase"] == "dwell"
+    assert "perch_confirmed" in [e["event"] for e in dwell[-1]["events"]]
+    assert "dwell" in format_status(dwell[-1])
