@@ -1,5 +1,5 @@
 """What every test directory shares: the helpers package (tests/helpers) on the path, a private
-control-socket directory, and the clock each test runs on.
+control-socket directory, the packaged missions, and the clock each test runs on.
 
 Clock: tests in tests/unit and tests/status run on looptime's fast-forwarded event-loop clock
 (the executor, the phases, the monitors, the fake vehicle and the flight log all read the loop's
@@ -44,3 +44,11 @@ def private_runtime(tmp_path, monkeypatch):
     d.mkdir(mode=0o700)
     monkeypatch.setenv("XDG_RUNTIME_DIR", str(d))
     return d
+
+
+@pytest.fixture
+def missions_dir() -> Path:
+    """The packaged mission files (branch.yaml, cable.yaml, ...)."""
+    from helpers.missions import MISSIONS
+
+    return MISSIONS

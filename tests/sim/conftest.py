@@ -1,35 +1,16 @@
 """Fixtures for the simulated-vehicle tests: a mission file, a simulator subprocess, a raw
-pymavlink client (for what MAVSDK hides)."""
+pymavlink client (the helpers themselves are in tests/helpers/sim.py)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import pytest
 
-import sparo_sim._mavlink  # noqa: F401  (MAVLINK20=1 before pymavlink's mavutil loads)
-from pymavlink import mavutil
+from helpers.missions import MISSION_YAML, PERCH_MISSION_YAML
+from helpers.sim import MavClient
 
-from sparo_sim._mavlink import mavlink
 from sparo_sim.truth import SimProcess
-
-# The branch is out of the way of the test flights (which go up and north from the origin).
-MISSION_YAML = """\
-name: test-branch
-vehicle:
-  mass_kg: 2.3
-start_m: [0.0, 0.0, 1.5]
-targets:
-  - name: branch-1
-    anchor_m: [-3.0, -3.0, 2.5]
-    diameter_m: 0.04
-"""
-# A branch right above the take-off point: climbing into it perches.
-PERCH_MISSION_YAML = MISSION_YAML.replace("[-3.0, -3.0, 2.5]", "[0.0, 0.0, 2.5]")
-
-CLIENT_SYSID = 255  # a ground station, as QGC / MAVProxy
-CLIENT_COMPID = 190
 
 
 @pytest.fixture
@@ -53,86 +34,8 @@ def sim_process(mission_path):
         yield sim
 
 
-class MavClient:
-    """A bare pymavlink ground station (sysid 255) listening where the simulator sends."""
-
-    def __init__(self, port: int):
-        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=CLIENT_SYSID,
-                                               source_component=CLIENT_COMPID, dialect="ardupilotmega")
-        self.mav = self.conn.mav
-        self.backlog: list = []
-        self.wait("HEARTBEAT", timeout_s=5.0)
-
-    def close(self) -> None:
-        self.conn.close()
-
-    def wait(self, msg_type, timeout_s: float = 2.0, condition=None):
-        """The next message of that type (and condition); others are kept for later waits,
-        because ArduPilot sends e.g. the STATUSTEXT with a reason before the COMMAND_ACK."""
-        for i, msg in enumerate(self.backlog):
-            if msg.get_type() == msg_type and (condition is None or condition(msg)):
-                del self.backlog[: i + 1]
-                return msg
-        self.backlog.clear()
-        deadline = time.monotonic() + timeout_s
-        while (remaining := deadline - time.monotonic()) > 0:
-            msg = self.conn.recv_match(blocking=True, timeout=remaining)
-            if msg is None:
-                continue
-            if msg.get_type() == msg_type and (condition is None or condition(msg)):
-                return msg
-            self.backlog.append(msg)
-            del self.backlog[:-500]
-        raise TimeoutError(f"no {msg_type} within {timeout_s} s")
-
-    def heartbeat(self) -> None:
-        self.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-
-    def command(self, command: int, *params, timeout_s: float = 2.0):
-        self.backlog.clear()
-        p = (list(params) + [0.0] * 7)[:7]
-        self.mav.command_long_send(1, 1, command, 0, *p)
-        return self.wait("COMMAND_ACK", timeout_s, condition=lambda m: m.command == command)
-
-    def set_mode(self, mode_number: int) -> int:
-        return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            mode_number).result
-
-    def arm(self, force: bool = False) -> int:
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0).result
-
-    def disarm(self, force: bool = False) -> int:
-        return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0).result
-
-    def collect(self, duration_s: float) -> list:
-        self.backlog.clear()
-        out, deadline = [], time.monotonic() + duration_s
-        while (remaining := deadline - time.monotonic()) > 0:
-            msg = self.conn.recv_match(blocking=True, timeout=remaining)
-            if msg is not None:
-                out.append(msg)
-        return out
-
-
 @pytest.fixture
 def mav(sim_process):
     client = MavClient(sim_process.mavlink_port)
     yield client
     client.close()
-
-
-def wait_truth(sim, predicate, timeout_s: float, what: str = "condition"):
-    try:
-        return sim.truth.wait_for(predicate, timeout_s)
-    except TimeoutError as exc:
-        raise AssertionError(f"{what}: {exc}") from None
-
-
-def take_off_with_pymavlink(sim, mav: MavClient, alt_m: float = 2.0) -> None:
-    wait_truth(sim, lambda s: s["ekf_ready"], 5.0, "estimator ready")
-    assert mav.set_mode(4) == mavlink.MAV_RESULT_ACCEPTED
-    assert mav.arm() == mavlink.MAV_RESULT_ACCEPTED
-    ack = mav.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    wait_truth(sim, lambda s: -s["pos_ned_m"][2] > alt_m - 0.15, 10.0, "takeoff altitude")
-

@@ -11,7 +11,7 @@ from mavsdk.asyncio import Mavsdk
 from sparo_sim.faults import Faults, FaultSpecError
 from sparo_sim.truth import SimProcess
 
-from test_autopilot_modes import make_sim, take_off
+from helpers.sim import make_sim, take_off
 
 
 def test_fault_specs_parse_and_reject_nonsense():

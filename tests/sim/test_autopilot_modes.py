@@ -9,34 +9,10 @@ import math
 
 import pytest
 
+from helpers.sim import fly, make_sim, take_off, texts
+
 from sparo_sim import modes
 from sparo_sim.runner import SimConfig, Simulator
-
-
-def make_sim(mission, **kw) -> Simulator:
-    return Simulator(SimConfig(mission=str(mission), mavlink=None, ekf_ready_s=0.0, **kw))
-
-
-def take_off(sim: Simulator, alt_m: float = 2.0) -> None:
-    ap = sim.autopilot
-    sim.run_for(0.05)
-    assert ap.set_mode(modes.GUIDED)
-    assert ap.arm(forced=False) == 0
-    assert ap.mode.do_user_takeoff(alt_m)
-    sim.run_for(6.0)          # arming delay 2 s, spool-up and throttle slew ~1 s, climb ~1.5 s (as 4.8)
-    assert ap.armed and not ap.land_complete
-
-
-def fly(sim: Simulator, seconds: float, each_0_1_s=None) -> None:
-    """Run ``seconds``, calling ``each_0_1_s()`` every 0.1 s (a 10 Hz setpoint stream)."""
-    for _ in range(int(round(seconds * 10))):
-        if each_0_1_s is not None:
-            each_0_1_s()
-        sim.run_for(0.1)
-
-
-def texts(sim) -> list[str]:
-    return [t for _, _, t in sim.autopilot.statustexts]
 
 
 def test_auto_disarm_on_the_ground_after_disarm_delay(mission_path):

@@ -8,7 +8,7 @@ from sparo_sim._mavlink import mavlink as M
 from sparo_sim.params import PARAM_DEFS
 from sparo_sim.truth import SimProcess
 
-from conftest import CLIENT_COMPID, CLIENT_SYSID, MavClient, take_off_with_pymavlink, wait_truth
+from helpers.sim import CLIENT_COMPID, CLIENT_SYSID, MavClient, take_off_with_pymavlink, wait_truth
 
 
 def test_heartbeat_is_an_arducopter_quad_in_mavlink2(mav):

@@ -20,7 +20,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from sparo_sim.truth import SimProcess
 
-from conftest import wait_truth
+from helpers.sim import wait_truth
 
 SETPOINT_RATE_HZ = 100.0
 

@@ -24,17 +24,13 @@ from sparo_mission.control.client import request
 from sparo_mission.mission import default_mission_path, load
 from sparo_sim.truth import TruthClient, TruthError, free_udp_port
 
-from sysflight import MISSIONS, fly, wait_phase
+from helpers.system import MISSIONS, fly, wait_phase
 
 NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
 
 
-@pytest.fixture(autouse=True)
-def private_runtime_dir(tmp_path, monkeypatch):
-    """Each test gets its own control-socket directory (other sessions may fly at the same time)."""
-    d = tmp_path / "run"
-    d.mkdir(mode=0o700)
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(d))
+# each test gets its own control-socket directory (other sessions may fly at the same time)
+pytestmark = pytest.mark.usefixtures("private_runtime")
 
 
 def _truth_in(truth, t0_s, t_from, t_to):

@@ -8,12 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from helpers.missions import MISSIONS
 import yaml
 
 from sparo_mission.cli import main
 from sparo_mission.mission import MissionError, default_mission_path, load
 
-MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 BASE = yaml.safe_load(default_mission_path().read_text())
 
 

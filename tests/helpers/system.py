@@ -13,12 +13,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pytest
+from helpers.missions import MISSIONS  # noqa: F401  (re-exported for the system tests)
 
 from sparo_mission.mission import default_mission_path, load
 from sparo_sim.truth import SimProcess, TruthError
-
-MISSIONS = Path(__file__).resolve().parents[2] / "sparo_mission" / "missions"
 
 
 @dataclass
