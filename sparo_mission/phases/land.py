@@ -7,22 +7,22 @@ that is not down yet. We only watch, and log the touchdown once for the report.
 """
 from __future__ import annotations
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, ticks
+from sparo_mission.phases.base import PhaseContext, PhaseResult, norm, now_s, returns, ticks
+from sparo_mission.types import Outcome, Trigger
 
 LAND_SPEED_M_S = 0.5      # ArduCopter LAND_SPEED default; used only for the timeout
-EXTRA_S = 20.0            # touchdown, land detector (~1 s), auto-disarm: a few seconds; margin
 TOUCHDOWN_M = 0.10
 STILL_M_S = 0.10
 
 
 async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
-    ctx.expect_modes("GUIDED", "BRAKE", "RTL" if rtl else "LAND", "LAND")
     ctx.stop_stream()          # setpoints are ignored outside GUIDED; stop so no stale stream remains
     if rtl:
         await ctx.port.return_to_launch()
     else:
         await ctx.port.land()
-    timeout_s = max(ctx.state.p_m[2], 0.0) / LAND_SPEED_M_S + EXTRA_S + (30.0 if rtl else 0.0)
+    limits = ctx.mission.timeouts
+    timeout_s = max(ctx.state.p_m[2], 0.0) / LAND_SPEED_M_S + limits.land_extra_s + (limits.rtl_extra_s if rtl else 0.0)
     deadline_s = now_s() + timeout_s
     touched_down_s = None
     async for _ in ticks():
@@ -40,8 +40,9 @@ async def land_and_wait(ctx: PhaseContext, rtl: bool = False) -> bool:
     return False
 
 
+@returns(Trigger.LANDED, Trigger.FAILED)
 async def run(ctx: PhaseContext) -> PhaseResult:
     if await land_and_wait(ctx):
-        return PhaseResult("landed")
-    ctx.data.outcome, ctx.data.reason = "failed", "land: not landed and disarmed in time"
-    return PhaseResult("failed", ctx.data.reason)
+        return PhaseResult(Trigger.LANDED)
+    ctx.data.conclude(Outcome.FAILED, "land: not landed and disarmed in time")
+    return PhaseResult(Trigger.FAILED, ctx.data.reason)
