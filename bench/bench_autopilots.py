@@ -155,6 +155,29 @@ def markdown(summary: dict, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+COMPACT = [("takeoff_s", "takeoff s"), ("yaw_open_s", "yaw-open s"), ("t_open_s", "t_o s"),
+           ("detach_s", "detach s"), ("land_s", "land s"), ("touchdown_to_disarm_s", "touchdown→disarm s"),
+           ("approach_rms_m", "approach RMS m"), ("perch_rms_m", "perch RMS m"),
+           ("contact_latency_s", "contact after closure s"), ("impact_speed_m_s", "impact m/s")]
+
+
+def compact_markdown(summary: dict) -> str:
+    """One row per mission and figure pair 'emulated / real' (the README's table)."""
+    head = "| mission | completed | " + " | ".join(label for _, label in COMPACT) + " |"
+    lines = [head, "|" + "---|" * (len(COMPACT) + 2)]
+    for mission, per in summary.items():
+        sim, real = per.get("sim", {}), per.get("arducopter", {})
+        done = f"{sim.get('completed', 0)}/{sim.get('runs', 0)} · {real.get('completed', 0)}/{real.get('runs', 0)}"
+        cells = []
+        for key, _ in COMPACT:
+            e, r = sim.get("median", {}).get(key), real.get("median", {}).get(key)
+            ok = per.get("within_goal", {}).get(key)
+            mark = " ✗" if ok is False else ""
+            cells.append(f"{_fmt(e)} / {_fmt(r)}{mark}")
+        lines.append(f"| {mission} | {done} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n(emulated / ArduCopter 4.8; completed: emulated · real; ✗: outside the goal)\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--arducopter", default=os.environ.get("ARDUCOPTER"),
@@ -166,7 +189,14 @@ def main(argv=None) -> int:
                     help="writes OUT.json and OUT.md")
     ap.add_argument("--logs", default="/tmp/sparo-bench-autopilots", help="where the flights' log dirs go")
     ap.add_argument("--timeout", type=float, default=900.0)
+    ap.add_argument("--summarise", metavar="JSON", help="only rewrite the tables from an earlier run's JSON")
     args = ap.parse_args(argv)
+    if args.summarise:
+        data = json.loads(Path(args.summarise).read_text())
+        summary = summarise(data["runs"])
+        print(markdown(summary, data["meta"]))
+        print(compact_markdown(summary))
+        return 0
     vehicles = [v for v in args.vehicles if v != "arducopter" or args.arducopter]
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     rows = []
@@ -188,8 +218,9 @@ def main(argv=None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps({"meta": meta, "summary": summary, "runs": rows}, indent=1,
                                                    default=str) + "\n")
-    out.with_suffix(".md").write_text(markdown(summary, meta))
+    out.with_suffix(".md").write_text(markdown(summary, meta) + "\n## All missions\n\n" + compact_markdown(summary))
     print(markdown(summary, meta))
+    print(compact_markdown(summary))
     return 0
 
 

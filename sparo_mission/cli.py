@@ -175,6 +175,12 @@ def cmd_abort(args: argparse.Namespace) -> int:
     return asyncio.run(client.send_abort())
 
 
+def cmd_operator(args: argparse.Namespace) -> int:
+    from sparo_mission.control import client
+
+    return asyncio.run(client.send_command(args.command))
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     from sparo_mission.control import client
 
@@ -268,6 +274,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")
     p.set_defaults(func=cmd_abort)
+    p = sub.add_parser("release", help="a vehicle waiting perched: open the gripper, detach, land")
+    p.set_defaults(func=cmd_operator)
+    p = sub.add_parser("land", help="a vehicle waiting perched: detach (descend clear), land")
+    p.set_defaults(func=cmd_operator)
 
     p = sub.add_parser("status", help="print the running mission's state once")
     p.add_argument("--json", action="store_true", help="print the raw status object (one JSON line)")

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from sparo_mission.mission.config import Mission
-from sparo_mission.types import ExitCode
+from sparo_mission.types import ExitCode, Trigger
 
 Echo = Callable[[str], None]
 
@@ -114,7 +114,9 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                       configure_parameters=configure_parameters)
         if control:
             server = ControlServer(on_abort=lambda: ex.request_abort("operator (control socket)"),
-                                   on_status=lambda: ex.snapshot().as_dict())
+                                   on_status=lambda: ex.snapshot().as_dict(),
+                                   on_release=lambda: ex.request_operator(Trigger.OPERATOR_RELEASE),
+                                   on_land=lambda: ex.request_operator(Trigger.OPERATOR_LAND))
             try:
                 path = await server.start()
                 log.event("control_socket", path=str(path))

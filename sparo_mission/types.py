@@ -44,7 +44,10 @@ class Trigger(enum.StrEnum):
     NOT_OPENED = "not_opened"     # yaw_open: a guard was hit or the opening jammed
     ABORT = "abort"               # operator, low battery, the watchdog, an internal error
     OVERRIDE = "override"         # the pilot (or a GCS, a failsafe) changed the mode
-    LINK_LOST = "link_lost"       # no telemetry from the autopilot
+    LINK_LOST = "link_lost"       # no telemetry from the autopilot for longer than safety.link_resume_s
+    RECONNECTED = "reconnected"   # the link is back while the vehicle hangs from its target
+    OPERATOR_RELEASE = "operator_release"  # `sparo-mission release`: open, detach, land (perched wait)
+    OPERATOR_LAND = "operator_land"        # `sparo-mission land`: detach and land (perched wait)
 
 
 class FlightPhase(enum.StrEnum):

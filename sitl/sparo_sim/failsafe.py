@@ -24,7 +24,17 @@ SEVERITY_CRITICAL = 2  # MAV_SEVERITY_CRITICAL
 SEVERITY_INFO = 6
 
 
+# FS_OPTIONS bits (ArduCopter Copter.h FailsafeOption); 4.8's default is 16
+FS_OPTION_CONTINUE_IF_LANDING = 1 << 3
+FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL = 1 << 4
+
+
 class GcsFailsafe:
+    """ArduCopter's failsafe_gcs_check / failsafe_gcs_on_event: heartbeats from MAV_GCS_SYSID
+    missing for FS_GCS_TIMEOUT -> the FS_GCS_ENABLE action, except on the ground (disarm), while
+    landing with FS_OPTIONS bit 3, and in a pilot-controlled mode with bit 4 (the default: a pilot
+    who took over from the companion keeps the vehicle when the companion goes away)."""
+
     def __init__(self):
         self.last_heartbeat_s: float | None = None
         self.active = False
@@ -51,6 +61,11 @@ class GcsFailsafe:
         if ap.land_complete:
             ap.disarm("gcs failsafe", forced=True)
             return
+        options = int(p["FS_OPTIONS"])
+        if ap.mode.is_landing and options & FS_OPTION_CONTINUE_IF_LANDING:
+            return                                   # "Continuing Landing"
+        if options & FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL and not ap.mode.is_autopilot:
+            return                                   # "Continuing Pilot Control": never takes the sticks
         ap.failsafe_set_mode(GCS_ACTIONS.get(int(p["FS_GCS_ENABLE"]), modes.RTL), "GCS failsafe")
 
 

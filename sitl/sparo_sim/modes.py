@@ -106,6 +106,7 @@ class Mode:
     requires_position = False
     has_manual_throttle = False
     is_landing = False
+    is_autopilot = False      # ArduCopter Mode::is_autopilot: the autopilot flies, not the pilot
 
     def __init__(self, ap):
         self.ap = ap
@@ -221,6 +222,7 @@ class BrakeMode(Mode):
     holds where it ends. Not armable. Measured on 4.8 SITL: from 1.95 m/s in 1.66 m."""
 
     number, name = BRAKE, "BRAKE"
+    is_autopilot = True
     allows_arming = False
     requires_position = True
 
@@ -249,6 +251,7 @@ class LandMode(Mode):
     """Hold horizontal position, descend (WP_SPD_DN high, LAND_SPD_MS below LAND_ALT_LOW_M), disarm."""
 
     number, name = LAND, "LAND"
+    is_autopilot = True
     is_landing = True
 
     def init(self, hold_xy=None) -> bool:
@@ -280,6 +283,7 @@ class RtlMode(Mode):
     """Climb to RTL_ALT_M (if lower), fly home at WP_SPD, loiter RTL_LOIT_TIME, then land as LAND does."""
 
     number, name = RTL, "RTL"
+    is_autopilot = True
     requires_position = True
     CLIMB, RETURN, LOITER_AT_HOME, DESCEND = "climb", "return", "loiter", "descend"
 
@@ -334,6 +338,7 @@ class GuidedMode(Mode):
     """
 
     number, name = GUIDED, "GUIDED"
+    is_autopilot = True
     allows_arming = True
     requires_position = True
     TAKEOFF, POS, VELACCEL, ACCEL, POSVELACCEL, ANGLE = "takeoff", "pos", "velaccel", "accel", "posvelaccel", "angle"

@@ -45,6 +45,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("FS_GCS_ENABLE", "FS_GCS_ENABLE", 0, INT8,
              doc="GCS failsafe: 0 off, 1 RTL, 2 RTL, 3 SmartRTL->RTL, 4 SmartRTL->LAND, 5 LAND, 6 RTL, 7 BRAKE->LAND"),
     ParamDef("FS_GCS_TIMEOUT", "FS_GCS_TIMEOUT", 5.0, doc="s without GCS heartbeat before failsafe"),
+    ParamDef("FS_OPTIONS", "FS_OPTIONS", 16, INT32,
+             doc="failsafe options: 8 continue landing, 16 GCS failsafe continues in pilot-controlled modes"),
     ParamDef("GUID_TIMEOUT", "GUID_TIMEOUT", 3.0, doc="s after the last guided vel/accel/attitude target"),
     ParamDef("GUID_OPTIONS", "GUID_OPTIONS", 0, INT32, doc="bit 3 (8): SET_ATTITUDE_TARGET thrust is thrust"),
     ParamDef("WP_SPD", "WPNAV_SPEED", 10.0, legacy_scale=100.0, doc="m/s horizontal speed (legacy cm/s)"),

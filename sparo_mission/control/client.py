@@ -42,15 +42,21 @@ async def get_status() -> dict[str, Any]:
 
 async def send_abort() -> ExitCode:
     """`sparo-mission abort`: prints the interrupted state and the reaction taken."""
+    return await send_command("abort")
+
+
+async def send_command(cmd: str) -> ExitCode:
+    """`sparo-mission abort | release | land`: prints the interrupted state and the reaction
+    taken, or the one line saying why nothing happens (exit 3)."""
     try:
-        reply = await request("abort")
+        reply = await request(cmd)
     except ControlError as exc:
         print(f"sparo-mission: {exc}", file=sys.stderr)
         return ExitCode.VEHICLE_UNUSABLE
     if not reply.get("ok", False):
-        print(f"sparo-mission: abort: {reply.get('reaction') or reply.get('error')}", file=sys.stderr)
+        print(f"sparo-mission: {cmd}: {reply.get('reaction') or reply.get('error')}", file=sys.stderr)
         return ExitCode.VEHICLE_UNUSABLE
-    print(f"abort acknowledged: interrupted {reply.get('interrupted')}; reaction: {reply.get('reaction')}")
+    print(f"{cmd} acknowledged: interrupted {reply.get('interrupted')}; reaction: {reply.get('reaction')}")
     return ExitCode.OK
 
 

@@ -9,6 +9,8 @@ checks the peer's uid (SO_PEERCRED) where the platform has it.
 
 Requests:  {"cmd": "status"}  ->  {"ok": true, "status": {...}}
            {"cmd": "abort"}   ->  {"ok": true, "interrupted": STATE, "reaction": TEXT, ...}
+           {"cmd": "release"} / {"cmd": "land"}  ->  the same, taken only by a vehicle waiting
+                                  perched ("ok": false and why otherwise)
 """
 from __future__ import annotations
 
@@ -53,12 +55,16 @@ def socket_path() -> Path:
 
 
 class ControlServer:
-    """Serves `abort` and `status` for one running mission."""
+    """Serves `abort`, `status` and, for a vehicle waiting perched, `release` and `land`, for one
+    running mission."""
 
     def __init__(self, on_abort: Callable[[], Awaitable[dict[str, Any]]],
-                 on_status: Callable[[], dict[str, Any]], directory: Path | None = None):
+                 on_status: Callable[[], dict[str, Any]], directory: Path | None = None,
+                 on_release: Callable[[], Awaitable[dict[str, Any]]] | None = None,
+                 on_land: Callable[[], Awaitable[dict[str, Any]]] | None = None):
         self._on_abort = on_abort
         self._on_status = on_status
+        self._on_operator = {"release": on_release, "land": on_land}
         self._dir = directory
         self._server: asyncio.AbstractServer | None = None
         self.path: Path | None = None
@@ -129,7 +135,10 @@ class ControlServer:
         if cmd == "abort":
             ack = await self._on_abort()
             return {"ok": True, **ack} if "ok" not in ack else ack
-        return {"ok": False, "error": f"unknown command {cmd!r} (abort, status)"}
+        if cmd in self._on_operator and self._on_operator[cmd] is not None:
+            ack = await self._on_operator[cmd]()
+            return {"ok": True, **ack} if "ok" not in ack else ack
+        return {"ok": False, "error": f"unknown command {cmd!r} (abort, status, release, land)"}
 
 
 def _peer_is_us(writer: asyncio.StreamWriter) -> bool:

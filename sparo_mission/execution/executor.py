@@ -41,10 +41,12 @@ _log = logging.getLogger(__name__)
 # events written to the log but not shown to the operator (live status)
 _QUIET_EVENTS = ("preflight_check", "plan", "stream_stats", "parameter_set")
 
+_OPERATOR_TRIGGERS = frozenset({Trigger.OPERATOR_RELEASE, Trigger.OPERATOR_LAND})
+
 MONITOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.1       # the observer (live view) gets a snapshot this often
 TELEMETRY_POLL_S = 0.01
-LINK_LOST_AFTER_S = 0.5     # link_ok is already False after MAVSDK's 3 s heartbeat timeout
+LINK_STALE_S = 0.5          # telemetry (>= 4 Hz of several streams) this old: the link is gone
 BATTERY_LOW_FOR_S = 2.0
 
 
@@ -104,6 +106,12 @@ class MissionModel:
     def opening_reaction_is_finish(self, ev) -> bool:
         return self._ex.mission.safety.abort_opening == "finish"
 
+    def battery_says_release(self, ev) -> bool:
+        return ev.kwargs.get("source") == "battery" and self._ex.mission.safety.low_battery_perched == "release"
+
+    def abort_by_operator(self, ev) -> bool:
+        return ev.kwargs.get("source", "operator") == "operator"
+
     # callbacks
     def next_target(self, ev) -> None:
         d = self._ex.data
@@ -133,6 +141,20 @@ class MissionModel:
         d.conclude(Outcome.ABORTED, f"pilot override (mode {ev.kwargs.get('mode', '?')})")
         self._ex.last_abort = {"interrupted": self.state, "reaction": "stopped sending; the pilot has control",
                                "reason": d.reason}
+
+    def note_operator(self, ev) -> None:
+        """release / land from the perched wait: after it the vehicle lands (no next target)."""
+        d = self._ex.data
+        d.aborting = True
+        reaction = ("open the gripper, detach, then land" if ev.event.name == Trigger.OPERATOR_RELEASE
+                    else "detach (descend clear of the target), then land")
+        self._ex.last_abort = {"interrupted": self.state, "reaction": reaction,
+                               "reason": ev.kwargs.get("reason", "operator")}
+        self._ex.event("operator_command", command=ev.event.name, interrupted=self.state, reaction=reaction)
+
+    def note_reconnected(self, ev) -> None:
+        self._ex.event("reconnected_perched", reason="the link is back while hanging from the target: "
+                                                     "perched wait, GUIDED taken back")
 
     def note_link_lost(self, ev) -> None:
         d = self._ex.data
@@ -278,6 +300,12 @@ class Executor:
                 if item.state is not None and item.state != self.model.state:
                     continue                     # a late result of a phase we already left
                 before = self.model.state
+                if item.trigger in _OPERATOR_TRIGGERS and not table.rows_leaving(before, item.trigger):
+                    # release / land mean something only to a vehicle waiting perched
+                    if item.ack is not None and not item.ack.done():
+                        item.ack.set_result({"ok": False, "interrupted": before, "state": before,
+                                             "reaction": f"none: not waiting perched (state {before})"})
+                    continue
                 ok = await self.model.trigger(item.trigger.value, **item.kwargs)
                 if item.ack is not None and not item.ack.done():
                     item.ack.set_result(self._ack(before, ok))
@@ -301,14 +329,25 @@ class Executor:
     def exit_code(self) -> ExitCode:
         return self.data.exit_code()
 
-    async def request_abort(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED) -> dict[str, Any]:
-        """Abort with the reaction of the current state; returns the acknowledgement."""
+    async def request_abort(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED,
+                            source: str = "operator") -> dict[str, Any]:
+        """Abort with the reaction of the current state; returns the acknowledgement. `source`:
+        "operator" (socket, signal), or the monitor that asks (battery, watchdog, internal)."""
         fut = asyncio.get_running_loop().create_future()
-        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome}, fut))
+        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome, "source": source},
+                                     fut))
         return await fut
 
-    def request_abort_nowait(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED) -> None:
-        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome}))
+    def request_abort_nowait(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED,
+                             source: str = "operator") -> None:
+        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome, "source": source}))
+
+    async def request_operator(self, trigger: Trigger) -> dict[str, Any]:
+        """`sparo-mission release` / `land`: only the perched wait takes them; the acknowledgement
+        says what happens (or why nothing does)."""
+        fut = asyncio.get_running_loop().create_future()
+        self._queue.put_nowait(_Item(None, trigger, {"reason": f"operator ({trigger.value})"}, fut))
+        return await fut
 
     def snapshot(self) -> StatusSnapshot:
         """The live status now (execution/status.py): what the control socket serves for
@@ -448,7 +487,7 @@ class Executor:
         elif trigger == Trigger.ENDED:
             d.conclude(Outcome.FAILED, reason, keep=True, append=True)
         else:
-            return PhaseResult(Trigger.ABORT, reason, {"reason": reason, "outcome": Outcome.FAILED})
+            return PhaseResult(Trigger.ABORT, reason, {"reason": reason, "outcome": Outcome.FAILED, "source": "internal"})
         return PhaseResult(trigger, reason)
 
     def _note_abort(self, ev) -> None:
@@ -462,6 +501,9 @@ class Executor:
                         else "already ending: continue")
         elif dest == State.ABORT_LAND and self.mission.safety.abort_in_flight == "rtl":
             reaction = "in flight: stop the trajectory, hold, then return to launch"
+        elif dest == State.DONE and src in (State.STAY, State.ABORT_STAY):
+            reaction = ("perched wait ended by the operator: we stop sending, the autopilot's "
+                        "GUID_TIMEOUT and GCS failsafe take over")
         else:
             reaction = table.REACTION_OF_DEST[dest]
         d.conclude(outcome, reason, keep=True)   # a mission that has already failed stays failed
@@ -485,7 +527,7 @@ class Executor:
         if isinstance(err, asyncio.CancelledError):
             raise err
         if ev.event is not None and ev.event.name != Trigger.ABORT and self.model.state != table.FINAL_STATE:
-            self.request_abort_nowait(f"internal error: {err}", outcome=Outcome.FAILED)
+            self.request_abort_nowait(f"internal error: {err}", outcome=Outcome.FAILED, source="internal")
 
     # --------------------------------------------------------------------------------- monitors
     def _post_once(self, key: str, trigger: Trigger, **kwargs: Any) -> None:
@@ -496,7 +538,8 @@ class Executor:
     def _on_watchdog(self, reason: str) -> None:
         # Free flight: the watchdog has halted the streamer and commanded BRAKE (the link knows it
         # is ours). Attached: it keeps the perched hold going. Either way the mission ends here.
-        self._post_once("watchdog", Trigger.ABORT, reason=f"setpoint watchdog: {reason}", outcome=Outcome.FAILED)
+        self._post_once("watchdog", Trigger.ABORT, reason=f"setpoint watchdog: {reason}", outcome=Outcome.FAILED,
+                        source="watchdog")
 
     async def _log_telemetry(self) -> None:
         last = None
@@ -531,19 +574,33 @@ class Executor:
             await asyncio.sleep(STATUS_PERIOD_S)
 
     async def _watch_link(self) -> None:
-        lost_since = None
+        """Graded: telemetry older than LINK_STALE_S is a link loss we ride out - the phase goes on,
+        GUIDED flies our last target meanwhile - and resume from ("link_resumed"); gone longer
+        than safety.link_resume_s (at most the autopilot's FS_GCS_TIMEOUT: until then the vehicle
+        is still ours) the mission aborts and the autopilot's failsafe is in charge."""
+        stale_since = None
+        limit_s = self.mission.safety.link_resume_s
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S)
             if not self._watching and not self._pilot_has_control:
-                lost_since = None            # on the ground: preflight checks the link itself
+                stale_since = None            # on the ground: preflight checks the link itself
                 continue
-            if self.port.state.link_ok:
-                lost_since = None
-                continue
+            st = self.port.state
+            age_s = st.link_age_s
+            stale = not st.link_ok or (math.isfinite(age_s) and age_s > LINK_STALE_S)
             now = self.clock()
-            lost_since = lost_since or now
-            if now - lost_since >= LINK_LOST_AFTER_S and not self._pilot_has_control:
-                self.event("link_lost", state=self.model.state)
+            if not stale:
+                if stale_since is not None:
+                    self.event("link_resumed", outage_s=round(now - stale_since, 3), state=self.model.state,
+                               mode=st.mode)
+                    stale_since = None
+                continue
+            if stale_since is None:
+                # the silence began when the newest message came (a port without ages: now)
+                stale_since = now - (age_s if math.isfinite(age_s) else 0.0)
+                self.event("link_stale", state=self.model.state, telemetry_age_s=round(age_s, 3))
+            if now - stale_since >= limit_s and not self._pilot_has_control:
+                self.event("link_lost", state=self.model.state, outage_s=round(now - stale_since, 3))
                 self._post_once("link", Trigger.LINK_LOST)
 
     async def _watch_battery(self) -> None:
@@ -560,5 +617,5 @@ class Executor:
             if now - low_since >= BATTERY_LOW_FOR_S:
                 self.event("battery_low", battery_pct=pct, limit_pct=limit)
                 self._post_once("battery", Trigger.ABORT, reason=f"battery low ({pct:.0f} %)",
-                                outcome=Outcome.FAILED)
+                                outcome=Outcome.FAILED, source="battery")
 

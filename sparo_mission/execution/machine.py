@@ -93,6 +93,8 @@ class Condition(enum.StrEnum):
     ATTACHED = "attached"
     PERCHED_REACTION_IS_STAY = "perched_reaction_is_stay"
     OPENING_REACTION_IS_FINISH = "opening_reaction_is_finish"
+    BATTERY_SAYS_RELEASE = "battery_says_release"   # the abort is the low battery's, reaction "release"
+    ABORT_BY_OPERATOR = "abort_by_operator"         # the operator's abort (socket, signal), not a monitor's
 
 
 class Callback(enum.StrEnum):
@@ -104,6 +106,8 @@ class Callback(enum.StrEnum):
     NOTE_ABORT = "note_abort"
     NOTE_OVERRIDE = "note_override"
     NOTE_LINK_LOST = "note_link_lost"
+    NOTE_OPERATOR = "note_operator"       # an operator's release/land from the perched wait
+    NOTE_RECONNECTED = "note_reconnected"
 
 
 def _plain(table: Any) -> Any:
@@ -161,7 +165,7 @@ SPEC: dict[State, Spec] = {
     S.UNWIND: Spec(unwind.run, Log.UNWIND, target=True, attached=True),
     S.DETACH: Spec(detach.run, Log.DETACH, target=True),
     S.LAND: Spec(land.run, Log.LAND),
-    S.STAY: Spec(hold.stay, None, target=True, attached=True),   # did not open / detach failed: stay perched
+    S.STAY: Spec(hold.stay, None, target=True, attached=True),   # did not open / detach failed: perched wait
     S.ABORT_DISARM: Spec(hold.disarm, Log.ABORT),
     S.ABORT_LAND: Spec(hold.hold_land, Log.ABORT),
     S.ABORT_STAY: Spec(hold.stay, Log.ABORT, attached=True),
@@ -223,7 +227,19 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
     {"trigger": T.ABORT, "source": S.RELEASE, "dest": None,
      "conditions": C.OPENING_REACTION_IS_FINISH, "before": B.NOTE_ABORT},  # keep opening, then land
     {"trigger": T.ABORT, "source": S.RELEASE, "dest": S.ABORT_STAY, "before": B.NOTE_ABORT},
+    # the perched wait (stay): a low battery releases (or stays: safety.low_battery_perched), an
+    # operator's abort ends the mission there - the operator's choice, the autopilot's failsafes then
+    {"trigger": T.ABORT, "source": [S.STAY, S.ABORT_STAY], "dest": S.RELEASE,
+     "conditions": C.BATTERY_SAYS_RELEASE, "before": B.NOTE_ABORT},
+    {"trigger": T.ABORT, "source": [S.STAY, S.ABORT_STAY], "dest": S.DONE, "conditions": C.ABORT_BY_OPERATOR,
+     "before": B.NOTE_ABORT},
     {"trigger": T.ABORT, "source": _ENDING, "dest": None, "before": B.NOTE_ABORT},  # already ending
+
+    # -- the operator owns a perched vehicle: the perched wait takes `release` and `land` ---------
+    {"trigger": T.OPERATOR_RELEASE, "source": [S.STAY, S.ABORT_STAY], "dest": S.RELEASE,
+     "before": B.NOTE_OPERATOR},
+    {"trigger": T.OPERATOR_LAND, "source": [S.STAY, S.ABORT_STAY], "dest": S.DETACH, "before": B.NOTE_OPERATOR},
+    {"trigger": T.RECONNECTED, "source": S.ABORT_LOST, "dest": S.STAY, "before": B.NOTE_RECONNECTED},
 
     # -- the pilot took over / the link is gone: stop sending, never fight the pilot -------------
     {"trigger": T.OVERRIDE, "source": [S.PREFLIGHT, S.TAKEOFF, S.APPROACH, S.PERCH, S.RETREAT, S.DWELL,

@@ -154,6 +154,10 @@ class Watchdog:
                 self.late_episodes += 1
                 self._event("stream_late", setpoint_age_s=round(age_s, 3), detector=where,
                             attached=bool(self._attached()))
+            if not self._vehicle_is_ours():
+                # the pilot, a GCS or an autopilot failsafe has the vehicle (the loop may be too
+                # frozen to have noticed): neither hold setpoints nor BRAKE may fight it
+                return
             halted = self._streamer.halted_reason
             if self.reason is None and (age_s > self.stall_limit_s or halted is not None):
                 self._fire(f"setpoint rejected ({halted})" if halted and age_s <= self.stall_limit_s else
@@ -162,6 +166,13 @@ class Watchdog:
             if not self.braked and now_s - self._last_hold_s >= HOLD_PERIOD_S:
                 self._last_hold_s = now_s
                 self._send_hold()
+
+    def _vehicle_is_ours(self) -> bool:
+        """In GUIDED by our own command (a port without a state - unit tests - always is)."""
+        state = getattr(self._port, "state", None)
+        if state is None:
+            return True
+        return getattr(state, "mode", "GUIDED") in ("GUIDED", "UNKNOWN", "") and not getattr(state, "mode_external", False)
 
     def _resumed(self, now_s: float, where: str) -> None:
         duration_s = now_s - self.late_since_s

@@ -134,6 +134,13 @@ class SafetySettings:
     # ... and older than this -> abort (free flight: BRAKE first; attached: keep the perched hold):
     # past ArduCopter's GUID_TIMEOUT (1 s), before its GCS failsafe (FS_GCS_TIMEOUT 2 s)
     stream_stall_limit_s: float = 1.5
+    # Telemetry gone this long is a short link loss: keep flying the phase and resume when it is
+    # back (what GUIDED does meanwhile: the last target); longer: abort, the autopilot's GCS
+    # failsafe (FS_GCS_TIMEOUT 2 s) is in charge. Within FS_GCS_TIMEOUT the vehicle is still ours.
+    link_resume_s: float = 2.0
+    # Low battery while hanging from the target (perched wait included): "release" (open, detach,
+    # land while there is energy to fly) or "stay" perched (perched idle is ~5 % of hover power).
+    low_battery_perched: str = "release"
     abort_in_flight: str = "land"             # "land" or "rtl"
     abort_perched: str = "stay"               # "stay" perched, or "release" (open and detach)
     abort_opening: str = "finish"             # "finish" the opening or "hold" (stay perched)

@@ -100,6 +100,8 @@ RELEASE = _object({
 SAFETY = _object({
     "setpoint_timeout_s": _number(0.05, 2.0),
     "stream_stall_limit_s": _number(0.2, 10.0),
+    "link_resume_s": _number(0.0, 30.0),
+    "low_battery_perched": {"enum": ["release", "stay"]},
     "abort_in_flight": {"enum": ["land", "rtl"]},
     "abort_perched": {"enum": ["stay", "release"]},
     "abort_opening": {"enum": ["finish", "hold"]},

@@ -50,6 +50,7 @@ class MissionData:
     t_open_s: float | None = None    # measured opening time t_o
     yaw_unwrapped_rad: float = 0.0   # continuous yaw at the end of yaw_open
     perched_yaw_rad: float | None = None  # heading of the level attitude held while attached
+    perched_waiting: bool = False    # the stay phase waits for the operator (release | land | abort)
     aborting: bool = False
     outcome: Outcome = Outcome.COMPLETED
     reason: str = ""

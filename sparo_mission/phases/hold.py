@@ -67,18 +67,26 @@ async def hold_land(ctx: PhaseContext) -> PhaseResult:
 
 @returns(Trigger.ENDED)
 async def stay(ctx: PhaseContext) -> PhaseResult:
-    """Stay perched: thrust down to the perched level, guarded like the perch confirm.
+    """The perched wait: the operator owns a vehicle that hangs from its target.
 
-    We get here when we believe the gripper holds (confirmed perch, failed opening, a detach or
-    retreat that could not move away). If the vehicle starts to sink while the thrust comes
-    down, it was not attached after all: catch it in position control and land instead.
+    We get here when the mission cannot go on while attached (the gripper did not open, a detach or
+    retreat could not move away, an abort while perched). Thrust comes down to the perched level
+    (level attitude, above ArduCopter's land-detector limit), guarded like the perch confirm: if
+    the vehicle starts to sink it was not attached after all - catch it in position control and
+    land. Then it stays: we keep streaming the perched hold, so neither GUID_TIMEOUT nor the GCS
+    failsafe ever fires, and the vehicle is never disarmed on the branch by our choice. The
+    operator decides: `sparo-mission release` (open, detach, land), `land` (detach, land) or
+    `abort` (end the mission here); a low battery releases (safety.low_battery_perched). The
+    machine leaves this state on those; this phase only ends if the autopilot disarms.
     """
     hover = hover_thrust_n(ctx)
     f_idle = perched_thrust_n(ctx)
     f_now = ctx.last_thrust_n if ctx.last_thrust_n is not None else hover
     z0 = ctx.state.p_m[2]
+    ctx.data.perched_waiting = False
     # level at the heading it has now: turning back to the perch heading would wind the cable
     ctx.stream(level_thrust(f_now, f_idle, STAY_RAMP_S, ctx.state.yaw_rad))
+    waiting = False
     async for t in ticks():
         st = ctx.state
         if z0 - st.p_m[2] > STAY_DROP_M:
@@ -86,10 +94,15 @@ async def stay(ctx: PhaseContext) -> PhaseResult:
             ctx.event("stay_not_attached", drop_m=z0 - st.p_m[2])
             ctx.data.conclude(Outcome.FAILED, keep=True)
             return await hold_land(ctx)
-        if t >= STAY_RAMP_S + 0.5:
-            break
-    ctx.event("stay_perched", target=ctx.target.name, thrust_n=f_idle)
-    return PhaseResult(Trigger.ENDED)
+        if not st.armed:
+            ctx.event("disarmed_while_perched", target=ctx.target.name)
+            ctx.data.conclude(Outcome.FAILED, "disarmed while perched (by the autopilot)", keep=True)
+            return PhaseResult(Trigger.ENDED)
+        if not waiting and t >= STAY_RAMP_S + 0.5:
+            waiting = ctx.data.perched_waiting = True
+            ctx.event("stay_perched", target=ctx.target.name, thrust_n=f_idle,
+                      waiting_for="sparo-mission release | land | abort")
+    raise AssertionError("unreachable")
 
 
 @returns(Trigger.ENDED)
@@ -98,9 +111,16 @@ async def pilot(ctx: PhaseContext) -> PhaseResult:
     return PhaseResult(Trigger.ENDED)
 
 
-@returns(Trigger.ENDED)
+@returns(Trigger.ENDED, Trigger.RECONNECTED)
 async def lost(ctx: PhaseContext) -> PhaseResult:
+    """The link was gone longer than safety.link_resume_s: the autopilot's GCS failsafe is in
+    charge, we stop sending. If the link comes back while the vehicle still hangs from its target
+    in our GUIDED (the failsafe did not take it), it becomes the perched wait again; whatever
+    mode the autopilot chose otherwise, we do not fight it."""
     ctx.stop_stream()
     back = await wait_for(ctx, lambda s: s.link_ok, ctx.mission.timeouts.link_wait_s)
-    ctx.event("link_back" if back else "link_not_back", mode=ctx.state.mode)
+    st = ctx.state
+    ctx.event("link_back" if back else "link_not_back", mode=st.mode, mode_external=st.mode_external)
+    if back and ctx.data.attached and st.armed and st.mode == "GUIDED" and not st.mode_external:
+        return PhaseResult(Trigger.RECONNECTED)
     return PhaseResult(Trigger.ENDED)

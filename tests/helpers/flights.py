@@ -25,9 +25,27 @@ def flight_log(path) -> FlightLog:
     return FlightLog(path, clock=asyncio.get_running_loop().time)
 
 
+PERCHED_WAIT_STATES = ("stay", "abort.stay")
+
+
+async def answer_perched_wait(ex, command: str = "abort", after_s: float = 1.0) -> dict:
+    """The operator's side of the perched wait: once the vehicle waits perched ("stay_perched"),
+    `command` ("abort" ends the mission there, "release", "land") after `after_s`. Returns the ack."""
+    from sparo_mission.types import Trigger
+
+    while not (ex.state in PERCHED_WAIT_STATES and ex.data.perched_waiting):
+        await asyncio.sleep(0.01)
+    await asyncio.sleep(after_s)
+    if command == "abort":
+        return await ex.request_abort("operator (test)")
+    return await ex.request_operator({"release": Trigger.OPERATOR_RELEASE, "land": Trigger.OPERATOR_LAND}[command])
+
+
 async def fly(tmp_path, mission=None, *, setup=None, during=None, planner=None, timeout_s=60.0,
-              observer=None):
-    """Run a mission; `during(ex, vehicle)` runs alongside. Returns (exit, executor, vehicle, log lines)."""
+              observer=None, perched_wait: str | None = "abort"):
+    """Run a mission; `during(ex, vehicle)` runs alongside. Returns (exit, executor, vehicle, log lines).
+    A vehicle that ends up waiting perched is answered by `perched_wait` (the operator's command,
+    `answer_perched_wait`; None: nobody answers)."""
     mission = mission or fast_mission()
     vehicle = FakeVehicle(mission)
     if setup:
@@ -35,13 +53,15 @@ async def fly(tmp_path, mission=None, *, setup=None, during=None, planner=None, 
     log = flight_log(tmp_path / "flight.jsonl")
     ex = Executor(mission, vehicle, log, planner or FakePlanner(mission), connect_url="fake://",
                   watchdog_thread=False, observer=observer)
-    side = asyncio.create_task(during(ex, vehicle)) if during else None
+    sides = [asyncio.create_task(during(ex, vehicle))] if during else []
+    if perched_wait is not None:
+        sides.append(asyncio.create_task(answer_perched_wait(ex, perched_wait)))
     try:
         code = await asyncio.wait_for(ex.run(), timeout_s)
     finally:
-        if side:
+        for side in sides:
             side.cancel()
-            await asyncio.gather(side, return_exceptions=True)
+        await asyncio.gather(*sides, return_exceptions=True)
         log.close()
         await vehicle.close()
     lines = [json.loads(x) for x in (tmp_path / "flight.jsonl").read_text().splitlines()]

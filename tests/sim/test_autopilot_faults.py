@@ -58,3 +58,29 @@ async def test_mavsdk_connects_with_udpout_when_the_simulator_listens(mission_pa
         async with Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)) as mavsdk:
             await mavsdk.add_any_connection(sim.mavsdk_url)
             assert await mavsdk.first_autopilot(timeout_s=10.0) is not None
+
+
+def test_gcs_failsafe_leaves_a_pilot_in_loiter_alone_but_lands_guided(mission_path):
+    """FS_OPTIONS 16 (4.8's default): a GCS failsafe continues in pilot-controlled modes, so a pilot
+    who took the vehicle from the companion keeps it when the companion goes away; in GUIDED
+    (an autopilot mode) it lands (FS_GCS_ENABLE 5)."""
+    from sparo_sim import modes
+    from sparo_sim.runner import SimConfig, Simulator
+
+    def flying(mode):
+        sim = Simulator(SimConfig(mission=str(mission_path), mavlink=None, ekf_ready_s=0.0))
+        ap = sim.autopilot
+        ap.params.set("FS_GCS_ENABLE", 5)
+        ap.params.set("FS_GCS_TIMEOUT", 2.0)
+        ap.params.set("MAV_GCS_SYSID", 1)
+        sim.run_for(0.05)
+        assert ap.set_mode(modes.GUIDED) and ap.arm(forced=False) == 0 and ap.mode.do_user_takeoff(2.0)
+        for _ in range(6):                                            # airborne, the companion heard
+            sim.run_for(1.0)
+            ap.gcs_failsafe.heartbeat(1, ap.now_s, ap.params)
+        assert not ap.land_complete
+        assert ap.set_mode(mode)
+        sim.run_for(3.0)                                              # then nothing for 3 s
+        return ap.mode.name
+    assert flying(modes.LOITER) == "LOITER"
+    assert flying(modes.GUIDED) == "LAND"

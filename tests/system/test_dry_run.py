@@ -230,7 +230,7 @@ async def test_pilot_mode_change_stops_sending_and_never_fights(tmp_path):
     async def during(sim, log_dir):
         await wait_phase(log_dir, "approach")
         await asyncio.sleep(1.0)
-        sim.truth.inject("mode:LOITER")
+        await asyncio.to_thread(sim.truth.inject, "mode:LOITER")   # off the loop: it blocks up to 3 s
 
     f = await fly(tmp_path, during=during)
     assert f.code == 4 and "pilot override" in f.result["reason"]
@@ -300,3 +300,4 @@ async def test_planner_failure_before_takeoff_exits_2_with_nothing_armed(tmp_pat
     assert f.code == 2
     assert f.phases() == ["preflight", "done"]
     assert not any(s["armed"] for s in f.truth)
+

@@ -18,7 +18,7 @@ from sparo_mission.execution import machine as table
 from sparo_mission.execution.executor import MissionModel, error_trigger
 from sparo_mission.phases.base import MissionData, YawUnwrapper, wrap_pi
 from sparo_mission.phases.yaw_open import StallDetector
-from sparo_mission.types import ExitCode, Outcome, Trigger
+from sparo_mission.types import ExitCode, Outcome, RateThrustTarget, Trigger
 
 
 # ============================================================================ the table itself
@@ -339,10 +339,115 @@ async def test_abort_in_land_keeps_landing(tmp_path):
     assert phases(lines)[-2:] == ["land", "done"]
 
 
-async def test_abort_in_stay_keeps_staying(tmp_path):
+async def test_abort_in_the_perched_wait_ends_the_mission_there(tmp_path):
+    """The operator's abort while waiting perched is the operator's decision: the mission ends with
+    the vehicle hanging at the perched thrust (it had already failed to open)."""
     code, ack, v, lines = await _abort_in(tmp_path, "stay", setup=lambda v: setattr(v, "open_after_rad", None))
-    assert ack["reaction"] == "already ending: continue"
-    assert v.attached_to == 0 and code == ExitCode.FAILED_IN_FLIGHT   # it had already failed
+    assert "perched wait ended by the operator" in ack["reaction"]
+    assert v.attached_to == 0 and v.armed and code == ExitCode.FAILED_IN_FLIGHT   # it had already failed
+    assert "land" not in v.commands and "hold" not in v.commands
+
+
+# --------------------------------------------------------------------- the perched wait (operator owns it)
+def _no_open(v):
+    v.open_after_rad = None          # the gripper does not open: yaw_open -> not_opened -> stay
+
+
+async def test_perched_wait_keeps_the_vehicle_held_until_the_operator_decides(tmp_path):
+    """No timeout ends it: 20 s later it still streams the perched hold (level, perched thrust),
+    so GUID_TIMEOUT and the GCS failsafe never fire; never BRAKE, never LAND, still armed."""
+    seen = {}
+
+    async def during(ex, v):
+        while not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(20.0)
+        seen["state"], seen["armed"], seen["attached"] = ex.state, v.armed, v.attached_to
+        recent = [sp for t, sp in v.sent if t > asyncio.get_running_loop().time() - 1.0]
+        seen["recent"] = recent
+        await ex.request_abort("operator (test)")
+
+    code, ex, v, lines = await fly(tmp_path, setup=_no_open, during=during, perched_wait=None)
+    assert seen["state"] == "stay" and seen["armed"] and seen["attached"] == 0
+    assert len(seen["recent"]) >= 90                                    # 100 Hz, still streaming
+    assert all(isinstance(sp, RateThrustTarget) and sp.q is not None for sp in seen["recent"])
+    assert all(sp.thrust_n < 0.5 * v.hover_n for sp in seen["recent"])
+    assert not any(c in v.commands for c in ("land", "hold", "rtl"))
+    assert events(lines, "stay_perched")[0]["waiting_for"] == "sparo-mission release | land | abort"
+
+
+async def test_operator_release_from_the_perched_wait_opens_detaches_and_lands(tmp_path):
+    """The jam clears (the operator tries again): `release` runs yaw_open, unwind, detach, land."""
+    async def during(ex, v):
+        while not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        v.open_after_rad = v.wound_rad + 3.0   # this time the cable opens the claws at the full winding
+        ack = await ex.request_operator(Trigger.OPERATOR_RELEASE)
+        assert ack["ok"] and "open the gripper" in ack["reaction"]
+
+    code, ex, v, lines = await fly(tmp_path, setup=_no_open, during=during, perched_wait=None)
+    ph = phases(lines)
+    assert ph.count("yaw_open") == 2 and ph[-4:] == ["unwind", "detach", "land", "done"]
+    assert v.attached_to is None and not v.armed and v.p[2] == 0.0
+    assert code == ExitCode.FAILED_IN_FLIGHT          # the first opening had failed: that stays in the result
+    assert events(lines, "operator_command")[0]["command"] == "operator_release"
+
+
+async def test_operator_land_from_the_perched_wait_detaches_or_stays(tmp_path):
+    """`land` descends clear of the target: with the claws still closed the detach fails and the
+    vehicle is back in the perched wait, never dropped."""
+    acks = []
+
+    async def during(ex, v):
+        while not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        acks.append(await ex.request_operator(Trigger.OPERATOR_LAND))
+        while ex.state != "stay" or not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        acks.append(await ex.request_abort("operator (test)"))
+
+    code, ex, v, lines = await fly(tmp_path, setup=_no_open, during=during, perched_wait=None)
+    assert acks[0]["ok"] and acks[0]["interrupted"] == "stay"
+    assert phases(lines).count("detach") == 1 and events(lines, "detach_failed")
+    assert v.attached_to == 0 and v.armed
+
+
+async def test_release_and_land_are_refused_outside_the_perched_wait(tmp_path):
+    acks = []
+
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        acks.append(await ex.request_operator(Trigger.OPERATOR_RELEASE))
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.OK and not acks[0]["ok"] and "not waiting perched" in acks[0]["reaction"]
+
+
+async def test_low_battery_in_the_perched_wait_releases(tmp_path):
+    async def during(ex, v):
+        while not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        v.open_after_rad = v.wound_rad + 3.0
+        v.battery_pct = 10.0
+
+    code, ex, v, lines = await fly(tmp_path, setup=_no_open, during=during, perched_wait=None)
+    assert events(lines, "battery_low") and phases(lines)[-4:] == ["unwind", "detach", "land", "done"]
+    assert not v.armed and v.attached_to is None
+
+
+async def test_low_battery_in_the_perched_wait_can_stay(tmp_path):
+    mission = fast_mission(low_battery_perched="stay")
+
+    async def during(ex, v):
+        while not ex.data.perched_waiting:
+            await asyncio.sleep(0.01)
+        v.battery_pct = 10.0
+        await asyncio.sleep(5.0)
+        assert ex.state == "stay"
+        await ex.request_abort("operator (test)")
+
+    code, ex, v, lines = await fly(tmp_path, mission, setup=_no_open, during=during, perched_wait=None)
+    assert events(lines, "battery_low") and v.attached_to == 0 and v.armed
 
 
 # --------------------------------------------------------------------- pilot, link, battery, dog
@@ -379,6 +484,37 @@ async def test_link_loss_in_approach_stops_and_fails(tmp_path):
     assert code == ExitCode.FAILED_IN_FLIGHT
     assert lines[-1]["reason"] == "link lost"
     assert events(lines, "link_lost")
+
+
+async def test_a_short_link_loss_is_ridden_out_and_the_mission_completes(tmp_path):
+    """1 s without telemetry (< safety.link_resume_s): the phase goes on, the mission completes."""
+    async def during(ex, v):
+        await until_state(ex, "dwell")
+        v.link_ok = False
+        await asyncio.sleep(1.0)
+        v.link_ok = True
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.OK and phases(lines) == NOMINAL
+    (stale,), (resumed,) = events(lines, "link_stale"), events(lines, "link_resumed")
+    assert stale["state"] == "dwell" and 0.9 < resumed["outage_s"] < 1.2
+    assert not events(lines, "link_lost")
+
+
+async def test_a_long_link_loss_while_perched_then_back_is_the_perched_wait(tmp_path):
+    """Gone past link_resume_s: stop sending (the autopilot's failsafe is in charge); back with the
+    vehicle still hanging in our GUIDED: the perched wait, never dropped."""
+    async def during(ex, v):
+        await until_state(ex, "dwell")
+        v.link_ok = False
+        await asyncio.sleep(3.0)
+        v.link_ok = True
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert events(lines, "link_lost") and events(lines, "link_back") and events(lines, "reconnected_perched")
+    assert phases(lines)[-2:] == ["abort", "done"] and events(lines, "stay_perched")
+    assert v.attached_to == 0 and v.armed and "land" not in v.commands
+    assert lines[-1]["reason"] == "link lost"
 
 
 async def test_low_battery_in_flight_aborts_with_the_state_reaction(tmp_path):

@@ -6,6 +6,7 @@ reaction to a frozen event loop, which a fast-forwarded loop clock cannot show."
 from __future__ import annotations
 
 import asyncio
+from types import SimpleNamespace
 import threading
 import time
 
@@ -274,3 +275,29 @@ async def test_watchdog_quiet_while_not_streaming():
     await streamer.stop()
     assert not watchdog.fired.is_set() and not port.holds and not holds_sent(port)
     assert watchdog.late_episodes == 0
+
+
+async def test_watchdog_never_fights_a_pilot_who_took_the_vehicle():
+    """The loop froze right when the pilot switched to LOITER: the watchdog thread must neither
+    send hold setpoints nor BRAKE (the executor has not seen the override yet)."""
+    class PilotPort(FakePort):
+        def __init__(self):
+            super().__init__()
+            self.state = SimpleNamespace(mode="GUIDED", mode_external=False)
+
+    port, rec = PilotPort(), HoldRecorder()
+    streamer = SetpointStreamer(port)
+    watchdog = rec.watchdog(streamer, port, stall_limit_s=0.5)
+    streamer.set_source(hover)
+    streamer.start()
+    watchdog.start()
+    try:
+        await asyncio.sleep(0.3)
+        port.state = SimpleNamespace(mode="LOITER", mode_external=True)   # the pilot
+        time.sleep(0.9)                                                    # and the loop freezes
+        await asyncio.sleep(0.1)
+    finally:
+        await watchdog.stop()
+        await streamer.stop()
+    assert not holds_sent(port) and not port.holds and not rec.fired
+
