@@ -62,8 +62,11 @@ class _TruthRecorder(threading.Thread):
 
 async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), sim_args=(), during=None,
               ekf_ready_s: float = 1.0, timeout_s: float = 300.0, mission=None, handle_signals: bool = False,
-              control: bool = True) -> Flight:
-    """One flight of `mission_path` (default: the packaged mission) against a fresh simulator."""
+              control: bool = True, perched_wait: str | None = "abort") -> Flight:
+    """One flight of `mission_path` (default: the packaged mission) against a fresh simulator. A
+    vehicle that ends up waiting perched gets the operator's `perched_wait` command (None: none)."""
+    from helpers.flights import answer_perched_wait
+
     from sparo_mission import flight as flight_mod
 
     mission_path = mission_path or default_mission_path()
@@ -79,9 +82,21 @@ async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), si
     try:
         if during is not None:
             side = asyncio.create_task(during(sim, log_dir))
-        code = await asyncio.wait_for(
-            flight_mod.run_mission(mission, sim.mavsdk_url, log_dir, echo=lines.append, configure_parameters=True,
-                            handle_signals=handle_signals, control=control), timeout_s)
+        answers: list[asyncio.Task] = []
+
+        def answer(ex) -> None:
+            if perched_wait is not None:
+                answers.append(asyncio.create_task(answer_perched_wait(ex, perched_wait)))
+
+        try:
+            code = await asyncio.wait_for(
+                flight_mod.run_mission(mission, sim.mavsdk_url, log_dir, echo=lines.append, configure_parameters=True,
+                                       handle_signals=handle_signals, control=control, on_executor=answer),
+                timeout_s)
+        finally:
+            for t in answers:
+                t.cancel()
+            await asyncio.gather(*answers, return_exceptions=True)
         await asyncio.sleep(0.3)   # a last truth sample after the end
     finally:
         if side is not None:

@@ -260,7 +260,7 @@ async def test_gripper_that_does_not_open_stays_perched(tmp_path):
     assert f.code == 5
     assert ("did not open" in f.result["reason"] and len(f.events("not_opened")) == 1) or \
         ("still attached" in f.result["reason"] and f.events("detach_failed"))
-    assert f.events("stay_perched")
+    assert f.events("stay_perched")              # the perched wait, ended by the operator (helpers)
     last = f.truth[-1]
     assert last["armed"] and last["gripper"]["state"] == "closed" and last["gripper"]["attached_target"] == "branch-1"
 
