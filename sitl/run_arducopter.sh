@@ -5,7 +5,7 @@
 #
 #   sitl/run_arducopter.sh ARDUCOPTER_BINARY [--tcp|--udp] [--instance N] [--model x|+|quad]
 #                          [--legacy] [--speedup X] [--home LAT,LON,ALT,HDG]
-#                          [--ardupilot-dir DIR] [--wipe] [--dry]
+#                          [--ardupilot-dir DIR] [--gcs HOST:PORT] [--wipe] [--dry]
 #
 #   --tcp (default)  MAVLink on SERIAL0 as a TCP server on 127.0.0.1:5760+10*N
 #                    -> sparo-mission run MISSION --connect tcpout://127.0.0.1:5760
@@ -17,6 +17,8 @@
 #   --legacy         the binary is 4.6 or older (SYSID_MYGCS, WPNAV_SPEED, ANGLE_MAX ... names)
 #   --ardupilot-dir D  ArduPilot source tree for copter.parm (default $ARDUPILOT_DIR, else the
 #                    tree the binary was built in, D/build/sitl/bin/arducopter)
+#   --gcs HOST:PORT  SERIAL1 sends MAVLink to a ground station there (MAVProxy, QGroundControl
+#                    listening with udpin:HOST:PORT); it can command the vehicle too
 #   --wipe           start from default parameters (eeprom.bin wiped), then load the files
 #   --dry            print the command instead of running it
 #
@@ -29,13 +31,13 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '6,23p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '6,25p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 
 [[ $# -ge 1 ]] || usage
 binary="$1"; shift
 [[ -x "$binary" ]] || { echo "run_arducopter.sh: not an executable: $binary" >&2; exit 2; }
 
-transport=tcp instance=0 model=x legacy=0 speedup=1 wipe=0 dry=0 ap_dir=""
+transport=tcp instance=0 model=x legacy=0 speedup=1 wipe=0 dry=0 ap_dir="" gcs=""
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -47,6 +49,7 @@ while [[ $# -gt 0 ]]; do
     --legacy) legacy=1 ;;
     --speedup) speedup="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
+    --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -55,6 +58,7 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || { echo "run_arducopter.sh: --instance must be a number" >&2; exit 2; }
+[[ -z "$gcs" || "$gcs" =~ ^[^:]+:[0-9]+$ ]] || { echo "run_arducopter.sh: --gcs must be HOST:PORT" >&2; exit 2; }
 case "$model" in x|X) model=x ;; quad|+) ;; *) echo "run_arducopter.sh: --model must be x, + or quad" >&2; exit 2 ;; esac
 ap_dir="$(ardupilot_dir "$binary" "$ap_dir")"
 [[ -n "$ap_dir" ]] || { echo "run_arducopter.sh: set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: its copter.parm is needed" >&2; exit 2; }
@@ -83,6 +87,7 @@ fi
 
 cmd=("$binary" --model "$model" --speedup "$speedup" -I "$instance" --home "$home"
      --defaults "$defaults" --serial0 "$serial0")
+[[ -n "$gcs" ]] && cmd+=(--serial1 "udpclient:$gcs")   # a second client: the ground station
 (( wipe )) && cmd+=(--wipe)
 
 echo "ArduCopter SITL instance $instance, model $model, parameters $(basename "$params")" >&2

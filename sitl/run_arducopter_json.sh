@@ -5,7 +5,7 @@
 #   sitl/run_arducopter_json.sh ARDUCOPTER_BINARY MISSION [--speedup K] [--instance N]
 #        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
 #        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--events-log FILE]
-#        [--fast-boot S] [--wipe] [--dry]
+#        [--fast-boot S] [--gcs HOST:PORT] [--wipe] [--dry]
 #
 #   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
 #   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
@@ -20,6 +20,8 @@
 #   --fast-boot S      the backend lets ArduPilot run at --speedup for the first S s of simulated
 #                      time (or until it arms), then holds it at 1x: the estimator's boot goes fast,
 #                      the flight does not (the companion streams by the wall clock)
+#   --gcs HOST:PORT    SERIAL1 sends MAVLink to a ground station there (MAVProxy, QGroundControl
+#                      listening with udpin:HOST:PORT); it can command the vehicle too
 #   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
 #   --dry              print the two commands instead of running them
 #
@@ -35,7 +37,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '5,28p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '5,30p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
 [[ $# -ge 2 ]] || usage
@@ -43,7 +45,7 @@ binary="$1"; mission="$2"; shift 2
 [[ -x "$binary" ]] || die "not an executable: $binary"
 [[ -f "$mission" ]] || die "no such mission file: $mission"
 
-speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot=""
+speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs=""
 ardupilot_dir="${ARDUPILOT_DIR:-}"
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
@@ -59,6 +61,7 @@ while [[ $# -gt 0 ]]; do
     --events-log) events_log="${2:?}"; shift ;;
     --fast-boot) fast_boot="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
+    --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -67,6 +70,7 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || die "--instance must be a number"
+[[ -z "$gcs" || "$gcs" =~ ^[^:]+:[0-9]+$ ]] || die "--gcs must be HOST:PORT"
 
 ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 [[ -n "$ardupilot_dir" ]] || die "set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: copter.parm is needed"
@@ -90,6 +94,7 @@ backend_cmd=("$python" -m sparo_sim.json_backend "$(cd "$(dirname "$mission")" &
 # --rate: SITL's initial frame rate; it then follows the step of our timestamps anyway.
 sitl_cmd=("$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")" --model JSON --speedup "$speedup"
           --rate "$rate" -I "$instance" --home "$home" --defaults "$defaults" --serial0 "$serial0")
+[[ -n "$gcs" ]] && sitl_cmd+=(--serial1 "udpclient:$gcs")   # a second client: the ground station
 (( wipe )) && sitl_cmd+=(--wipe)
 
 if (( dry )); then printf '%q ' "${backend_cmd[@]}"; echo; printf '%q ' "${sitl_cmd[@]}"; echo; exit 0; fi

@@ -148,6 +148,8 @@ def dry_run_options(args: argparse.Namespace) -> dict:
         arducopter = os.environ.get("ARDUCOPTER") or None
     opts = {"vehicle": args.vehicle, "arducopter": arducopter, "sitl_script": args.sitl_script,
             "speedup": args.speedup}
+    if args.gcs is not None:          # only when given: the keywords stay as they were without it
+        opts["gcs"] = args.gcs
     problem = simulated_vehicle.dry_run_arguments_problem(**opts)
     if problem:
         raise MissionError([problem])
@@ -263,6 +265,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speedup", type=float, metavar="K",
                    help="ArduCopter SITL's --speedup until the motors arm (its estimator needs ~40 s of "
                         "simulated time); the flight itself always runs at 1x (default 10)")
+    p.add_argument("--gcs", metavar="HOST:PORT",
+                   help="also send the vehicle's MAVLink to a ground station there (MAVProxy, QGroundControl "
+                        "listening with udpin, e.g. 127.0.0.1:14550), which can command it too; a mode change "
+                        "from there is a pilot override (exit 4)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     p.set_defaults(func=cmd_dry_run)
 

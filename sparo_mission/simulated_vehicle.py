@@ -63,11 +63,25 @@ def find_sitl_script() -> Path | None:
     return None
 
 
+def gcs_address_problem(gcs: str | None) -> str | None:
+    """`--gcs HOST:PORT`: one line naming what is wrong, or None."""
+    if gcs is None:
+        return None
+    host, _, port = str(gcs).rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return f"--gcs {gcs}: expected HOST:PORT, e.g. 127.0.0.1:14550"
+    return None
+
+
 def dry_run_arguments_problem(vehicle: str = "sim", arducopter: str | Path | None = None,
-                              sitl_script: str | Path | None = None, speedup: float | None = None) -> str | None:
+                              sitl_script: str | Path | None = None, speedup: float | None = None,
+                              gcs: str | None = None) -> str | None:
     """One line naming what is wrong with the dry-run vehicle arguments, or None."""
     if vehicle not in VEHICLES:
         return f"--vehicle {vehicle}: expected one of {', '.join(VEHICLES)}"
+    problem = gcs_address_problem(gcs)
+    if problem:
+        return problem
     if vehicle != "arducopter":
         if arducopter is not None:
             return "--arducopter needs --vehicle arducopter"
@@ -109,17 +123,20 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
                   sim_args: Sequence[str] = (), ekf_ready_s: float = 2.0, connect_timeout_s: float = 30.0,
                   handle_signals: bool = True, control: bool = True, vehicle: str = "sim",
                   arducopter: str | Path | None = None, sitl_script: str | Path | None = None,
-                  speedup: float | None = None) -> ExitCode:
+                  speedup: float | None = None, gcs: str | None = None) -> ExitCode:
     """Start the simulated ArduCopter (`sparo-sim MISSION`) on a free loopback port, fly the
     mission through MAVSDK with `flight.run_mission`, stop the simulator. Same exit codes as `run`.
     `vehicle="arducopter"`: instead, the user's ArduCopter SITL binary `arducopter` (real flight
     code, `--model JSON`) over sparo-sim's physics, through sitl/run_arducopter_json.sh
-    (`sim_args` are extra options of that script, `speedup` its --speedup)."""
+    (`sim_args` are extra options of that script, `speedup` its --speedup).
+    `gcs="HOST:PORT"`: the vehicle also sends its MAVLink to a ground station there (MAVProxy,
+    QGroundControl listening with udpin) and obeys it: `sparo-sim --gcs`, ArduCopter's SERIAL1
+    (`--serial1 udpclient:HOST:PORT`). A mode change from there is a pilot override."""
     if not mission.source or not Path(mission.source).exists():
         if echo:
             echo("error: dry-run needs the mission as a file (the simulator reads it)")
         return ExitCode.INVALID_INPUT
-    problem = dry_run_arguments_problem(vehicle, arducopter, sitl_script, speedup)
+    problem = dry_run_arguments_problem(vehicle, arducopter, sitl_script, speedup, gcs)
     if problem:
         if echo:
             echo(f"error: {problem}")
@@ -129,9 +146,10 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     env = None
     stop_timeout_s = 5.0
     events_log = log_dir / SIM_EVENTS_LOG
+    gcs_args = ["--gcs", str(gcs)] if gcs else []
     if vehicle == "arducopter":
         cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
-                                      extra=[*sim_args, "--events-log", str(events_log)])
+                                      extra=[*sim_args, *gcs_args, "--events-log", str(events_log)])
         # a fresh vehicle for every dry run (--wipe), its eeprom, logs and backend log kept here
         env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable),   # the venv has sparo_sim
                "SPARO_SITL_RUN_DIR": str(log_dir / "sitl")}
@@ -144,7 +162,8 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
         port = free_loopback_port()
         url = f"udpin://127.0.0.1:{port}"
         cmd = [*sim_command(), str(mission.source), "--udp-out", f"127.0.0.1:{port}",
-               "--ekf-ready-s", str(ekf_ready_s), "--events-log", str(events_log), *map(str, sim_args)]
+               "--ekf-ready-s", str(ekf_ready_s), "--events-log", str(events_log), *gcs_args,
+               *map(str, sim_args)]
         sim_log_path, what = log_dir / "sim.log", "simulator"
     sim_log = open(sim_log_path, "wb")
     try:
@@ -157,6 +176,9 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
         return ExitCode.VEHICLE_UNUSABLE
     if echo:
         echo(f"dry run: {what} pid {sim.pid}, connecting {url}, log in {log_dir}")
+        if gcs:
+            echo(f"dry run: the vehicle's MAVLink also goes to the ground station at udp:{gcs} "
+                 f"(it listens with udpin:{gcs}); a mode change from there is a pilot override")
         if vehicle == "arducopter":
             boot = speedup if speedup is not None else ARDUCOPTER_BOOT_SPEEDUP
             echo(f"dry run: ArduCopter's estimator needs ~40 s of simulated time before it can arm; the first "

@@ -79,7 +79,10 @@ class Autopilot:
         self.statustexts: list[tuple[float, int, str]] = []  # (time, severity, text): for the truth channel
         self.mode: modes.Mode | None = None
         self.mode_number = self.options.initial_mode
-        self._param_list_queue: list[int] = []
+        self._param_list_queue: list[tuple[int, int | None]] = []   # (index, channel)
+        # The channel the message being handled came from (MavlinkLink tags each one; None: no
+        # channel, e.g. in-process tests): answers to a request go back there only.
+        self.reply_channel: int | None = None
         # Arrival wall times of setpoint messages (any mode), for the truth channel's statistics.
         self.setpoint_count = 0
         self.setpoint_arrivals_s: collections.deque = collections.deque(maxlen=2000)
@@ -265,10 +268,13 @@ class Autopilot:
         handler = getattr(self, "on_" + kind.lower(), None)
         if handler is None:
             return
+        self.reply_channel = getattr(msg, "sparo_channel", None)
         try:
             handler(msg)
         except Exception as exc:  # an odd message must not kill the vehicle; say so and go on
             print(f"sparo-sim: {kind} not handled: {exc!r}", file=sys.stderr, flush=True)
+        finally:
+            self.reply_channel = None
 
     def _for_us(self, msg) -> bool:
         return guided_input.for_us(msg)
@@ -292,11 +298,11 @@ class Autopilot:
     def _command(self, msg, command: int, p, frame: int | None = None) -> None:
         result = self.do_command(command, p, frame)
         ack = mavlink.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        self.send(ack)
+        self.reply(ack)
         if command == S.MAV_CMD_REQUEST_MESSAGE and result == S.MAV_RESULT_ACCEPTED:
-            self.send_message_id(int(p[0]))  # ACK first, then the message, as ArduPilot
+            self.send_message_id(int(p[0]), channel=self.reply_channel)  # ACK first, then the message, as ArduPilot
         elif command == S.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and result == S.MAV_RESULT_ACCEPTED:
-            self.send_message_id(S.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+            self.send_message_id(S.MAVLINK_MSG_ID_AUTOPILOT_VERSION, channel=self.reply_channel)
 
     def do_command(self, command: int, p, frame: int | None) -> int:
         if command == S.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -381,11 +387,11 @@ class Autopilot:
 
     def on_timesync(self, msg) -> None:
         if msg.tc1 == 0:
-            self.send(mavlink.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
+            self.reply(mavlink.MAVLink_timesync_message(int(self.now_s * 1e9), msg.ts1))
 
     def on_param_request_list(self, msg) -> None:
         if self._for_us(msg):
-            self._param_list_queue = list(range(len(self.params)))
+            self._param_list_queue = [(i, self.reply_channel) for i in range(len(self.params))]
 
     def on_param_request_read(self, msg) -> None:
         if not self._for_us(msg):
@@ -393,7 +399,7 @@ class Autopilot:
         name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
         d = self.params.by_index(msg.param_index) if msg.param_index >= 0 else self.params.by_wire_name(name)
         if d is not None:
-            self.send_param(d)
+            self.send_param(d, channel=self.reply_channel)
 
     def on_param_set(self, msg) -> None:
         if not self._for_us(msg):
@@ -402,17 +408,26 @@ class Autopilot:
         if d is None:
             return  # ArduPilot ignores an unknown name (the client times out)
         self.params.set_from_wire(d, msg.param_value)
-        self.send_param(d)
+        self.send_param(d)  # a change goes to every channel (ArduPilot tells every GCS)
 
-    def send_param(self, d) -> None:
+    def send_param(self, d, channel: int | None = None) -> None:
         name = self.params.wire_name(d).encode()
         self.send(mavlink.MAVLink_param_value_message(name, self.params.wire_value(d), self.params.wire_type(d),
-                                                      len(self.params), self.params.index_of(d)))
+                                                      len(self.params), self.params.index_of(d)), channel=channel)
 
     # ------------------------------------------------------------------ messages out
-    def send(self, msg) -> None:
-        if self.link is not None:
+    def send(self, msg, channel: int | None = None) -> None:
+        """To every channel (client and ground station), or only to ``channel``."""
+        if self.link is None:
+            return
+        if channel is None:
             self.link.send(msg, self.now_s)
+        else:
+            self.link.send(msg, self.now_s, channel=channel)
+
+    def reply(self, msg) -> None:
+        """An answer to the message being handled: only to the channel it came from."""
+        self.send(msg, channel=self.reply_channel)
 
     def send_text(self, severity: int, text: str) -> None:
         self.statustexts.append((self.now_s, severity, text))
@@ -444,14 +459,15 @@ class Autopilot:
                 self.send_message_id(msg_id)
         # Parameter list, a few per tick (ArduPilot paces it too).
         for _ in range(min(4, len(self._param_list_queue))):
-            self.send_param(self.params.by_index(self._param_list_queue.pop(0)))
+            index, channel = self._param_list_queue.pop(0)
+            self.send_param(self.params.by_index(index), channel=channel)
 
-    def send_message_id(self, msg_id: int) -> None:
+    def send_message_id(self, msg_id: int, channel: int | None = None) -> None:
         if self.state is None:
             return
         msg = self.build(msg_id)
         if msg is not None:
-            self.send(msg)
+            self.send(msg, channel=channel)
 
     def build(self, msg_id: int):
         return mavlink_out.build_message(self, msg_id)

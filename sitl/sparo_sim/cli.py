@@ -1,7 +1,7 @@
 """``sparo-sim``: the simulated ArduCopter with SPARO gripper physics, over MAVLink.
 
-    sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--speedup K | --max-speed]
-              [--payload-kg M] [--wind N,E,D] [--fault SPEC ...] [--ekf-ready-s S]
+    sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--gcs HOST:PORT] [--speedup K | --max-speed]
+              [--payload-kg M] [--wind N,E,D] [--gust STD[,TAU]] [--fault SPEC ...] [--ekf-ready-s S]
               [--truth-port P] [--seed N] [--param-names 4.8|legacy] [--stream-default]
     sparo-sim envelope [MISSION] --out DIR [...]     the perching envelope (sparo_sim.envelope.cli)
 
@@ -32,14 +32,21 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--udp-out", metavar="HOST:PORT",
                        help=f"send to the client there (it uses udpin://HOST:PORT); default {DEFAULT_UDP_OUT}")
     where.add_argument("--udp-in", metavar="HOST:PORT", help="listen there (the client uses udpout://HOST:PORT)")
+    p.add_argument("--gcs", metavar="HOST:PORT",
+                   help="also send everything to a ground station there (MAVProxy, QGroundControl: it listens "
+                        "with udpin:HOST:PORT, e.g. 127.0.0.1:14550) and obey what it sends, as a second "
+                        "client on ArduPilot's SERIAL1; the link faults do not act on it")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=1.0, metavar="K", help="K x real time (default 1)")
     pace.add_argument("--max-speed", action="store_true", help="headless: as fast as possible")
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
+    p.add_argument("--gust", default=None, metavar="STD[,TAU]",
+                   help="Gauss-Markov gusts on top of --wind: standard deviation STD m/s per axis (vertical "
+                        "x0.3), time constant TAU s (default 2), seeded by --seed")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="loss:PCT delay:MS cut:N[@T] mode:NAME[@T] arm-refuse[:TEXT] lowbatt[@T] "
-                        "grip-no-close grip-no-open (repeatable)")
+                   help="loss:PCT delay:MS cut:N|permanent[@T] mode:NAME[@T] arm-refuse[:TEXT] lowbatt[@T] "
+                        "grip-no-close grip-no-open wind:N,E,D[,STD[,TAU]] (repeatable)")
     p.add_argument("--ekf-ready-s", type=float, default=5.0, metavar="S",
                    help="simulated estimator ready (arming allowed) after S s (default 5)")
     p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
@@ -61,6 +68,18 @@ def parse_wind(text: str) -> tuple[float, float, float]:
     return (parts[0], parts[1], parts[2])
 
 
+def parse_gust(text: str | None) -> tuple[float, float]:
+    if text is None:
+        return (0.0, 2.0)
+    parts = [float(v) for v in text.split(",")]
+    if not 1 <= len(parts) <= 2:
+        raise ValueError("--gust needs STD[,TAU]")
+    std, tau = parts[0], (parts[1] if len(parts) > 1 else 2.0)
+    if not (std >= 0.0 and tau > 0.0):
+        raise ValueError("--gust: STD must be >= 0 and TAU > 0")
+    return std, tau
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["envelope"]:  # sparo-sim envelope ...: the perching-envelope sweep
@@ -74,6 +93,8 @@ def main(argv=None) -> int:
         direction, address = ("in", parse_host_port(args.udp_in)) if args.udp_in else \
             ("out", parse_host_port(args.udp_out or DEFAULT_UDP_OUT))
         wind = parse_wind(args.wind)
+        gust_std, gust_tau = parse_gust(args.gust)
+        gcs = parse_host_port(args.gcs) if args.gcs else None
         for spec in args.fault:
             Faults().add(spec)  # validate before anything starts
         if args.speedup <= 0:
@@ -83,7 +104,8 @@ def main(argv=None) -> int:
         return 2
 
     config = SimConfig(mission=args.mission, mavlink=(direction, address), truth_port=args.truth_port,
-                       payload_kg=args.payload_kg, wind_ned_m_s=wind, faults=args.fault,
+                       payload_kg=args.payload_kg, wind_ned_m_s=wind, gust_std_m_s=gust_std,
+                       gust_time_constant_s=gust_tau, gcs=gcs, faults=args.fault,
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
                        stream_default=args.stream_default,
                        origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log)

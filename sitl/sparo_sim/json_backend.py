@@ -98,7 +98,9 @@ class JsonBackend:
         self.motor_model = motor_model or MotorModel()
         self.send_battery, self.send_wind = send_battery, send_wind
         self._reset_physics = reset_physics or (lambda ph: ph.reset((0.0, 0.0, 0.0), 0.0))
-        self.faults = Faults()  # only the gripper faults act here (no MAVLink link of ours)
+        self.faults = Faults()  # only the gripper and wind faults act here (no MAVLink link of ours)
+        self._base_wind = physics.wind_params
+        self._wind_fault = None
         self.stats = BackendStats()
         self.lock = threading.Lock()
         self._sanitizer = Sanitizer()
@@ -251,6 +253,11 @@ class JsonBackend:
         ph = self.physics
         ph.gripper.fault_no_close = self.faults.gripper_no_close
         ph.gripper.fault_no_open = self.faults.gripper_no_open
+        if self.faults.wind != self._wind_fault:
+            from sparo_sim.runner import wind_params
+
+            self._wind_fault = self.faults.wind
+            ph.set_wind(self._base_wind if self._wind_fault is None else wind_params(self._wind_fault))
         fractions = self.motor_model.thrust_fractions(pwm_us)
         ph.step(self.dt_s, fractions)
         self._steps_this_run += 1
@@ -339,7 +346,8 @@ def rest_height_m(frame) -> float:
 
 def build_physics(mission_path=None, *, payload_kg: float = 0.0,
                   wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-                  start_perched: str | None = None, origin: str = "vehicle"):
+                  start_perched: str | None = None, origin: str = "vehicle",
+                  gust: tuple[float, float] = (0.0, 2.0)):
     """The physics for ArduPilot and the function that puts it in its start state.
 
     ``origin="vehicle"`` (default): the mission's origin is where the vehicle's centre of mass rests
@@ -358,7 +366,8 @@ def build_physics(mission_path=None, *, payload_kg: float = 0.0,
     else:
         raise ValueError(f"origin must be 'vehicle' or 'ground', not {origin!r}")
     physics = make(mission_path or {}, payload_kg=payload_kg,
-                   wind=WindParams(constant_ned_m_s=tuple(wind_ned_m_s)), seed=seed)
+                   wind=WindParams(constant_ned_m_s=tuple(wind_ned_m_s), gust_std_m_s=gust[0],
+                                   gust_time_constant_s=gust[1]), seed=seed)
     if start_perched:
         physics.world.target(start_perched)  # KeyError now rather than at a SITL restart
 
@@ -381,17 +390,18 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
                      start_perched: str | None = None, origin: str = "vehicle", send_battery: bool = True,
                      faults: Sequence[str] = (), motor_model: MotorModel | None = None, port: int | None = None,
                      should_stop: Callable[[], bool] | None = None, handle_signals: bool = True,
-                     events_log: str | None = None, fast_boot_s: float | None = None) -> int:
+                     events_log: str | None = None, fast_boot_s: float | None = None,
+                     gust: tuple[float, float] = (0.0, 2.0)) -> int:
     """Build the physics from the mission and serve ArduPilot until SIGINT/SIGTERM (or
     ``should_stop()``). Returns a process exit code (0 = clean stop, 2 = cannot start)."""
     try:
         physics, start_state = build_physics(mission_path, payload_kg=payload_kg, wind_ned_m_s=wind_ned_m_s,
-                                             seed=seed, start_perched=start_perched, origin=origin)
+                                             seed=seed, start_perched=start_perched, origin=origin, gust=gust)
         backend = JsonBackend(physics, instance=instance, port=port, physics_rate_hz=physics_rate_hz,
                               motor_model=motor_model, send_battery=send_battery,
                               reset_physics=start_state, truth_port=truth_port, events_log=events_log,
                               fast_boot_s=fast_boot_s)
-        for spec in faults:  # only grip-no-close / grip-no-open act on the physics
+        for spec in faults:  # only grip-no-close / grip-no-open / wind act on the physics
             backend.faults.add(spec)
     except (OSError, ValueError, KeyError) as exc:  # FaultSpecError is a ValueError
         print(f"sparo-sim: cannot start the ArduPilot JSON backend: {exc}", file=sys.stderr)
@@ -446,6 +456,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main_from_args(args: argparse.Namespace) -> int:
     try:
         wind = _parse_wind(getattr(args, "wind", None) or "0,0,0")
+        from sparo_sim.cli import parse_gust
+
+        gust = parse_gust(getattr(args, "gust", None))
         if args.instance < 0:
             raise ValueError("--instance must be >= 0")
     except ValueError as exc:
@@ -460,7 +473,7 @@ def main_from_args(args: argparse.Namespace) -> int:
                             origin="ground" if args.ground_origin else "vehicle",
                             send_battery=not args.no_battery, faults=getattr(args, "fault", None) or (),
                             events_log=getattr(args, "events_log", None),
-                            fast_boot_s=args.fast_boot)
+                            fast_boot_s=args.fast_boot, gust=gust)
 
 
 def _parse_wind(text: str) -> tuple[float, float, float]:
@@ -479,6 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
+    p.add_argument("--gust", metavar="STD[,TAU]", help="Gauss-Markov gusts on top of --wind (sparo-sim --gust)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="grip-no-close, grip-no-open, wind:N,E,D[,STD[,TAU]] (repeatable)")
     p.add_argument("--seed", type=int, default=0, metavar="N")
     p.add_argument("--events-log", metavar="FILE", help="gripper/collision events as JSON lines")
     add_arguments(p)

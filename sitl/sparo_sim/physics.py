@@ -254,6 +254,14 @@ class Physics:
                      for i in range(n)]
         self.step(dt_s, fractions)
 
+    def set_wind(self, params: WindParams) -> None:
+        """Change the wind from now on (a run-time fault): the constant part at once, the gusts
+        continue from their current state."""
+        self.wind_params = params
+        c = params.constant_ned_m_s
+        g = self._gust if params.gust_std_m_s > 0.0 else (0.0, 0.0, 0.0)
+        self.wind_ned_m_s = (c[0] + g[0], c[1] + g[1], c[2] + 0.3 * g[2])
+
     # -- pipeline stages ---------------------------------------------------------------------
     def _wind(self, dt_s: float) -> Vec3:
         wp = self.wind_params

@@ -24,10 +24,13 @@ TRUTH_POLL_EVERY_STEPS = 4  # 100 Hz is plenty for a request/response side chann
 class SimConfig:
     mission: object = None  # path, mapping, or None for an empty world
     mavlink: tuple[str, tuple[str, int]] | None = ("out", ("127.0.0.1", 14540))  # ("out"|"in", (host, port))
+    gcs: tuple[str, int] | None = None  # a ground station's address: a second MAVLink channel (link.py)
     truth_port: int | None = None
     truth_host: str = "127.0.0.1"
     payload_kg: float = 0.0
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.0          # Gauss-Markov gusts per axis (physics.WindParams), seeded by `seed`
+    gust_time_constant_s: float = 2.0
     faults: list[str] = field(default_factory=list)
     ekf_ready_s: float = 5.0
     seed: int = 0
@@ -49,6 +52,14 @@ def controller_params(params: ParamTable):
                             speed_max_down_m_s=params["WP_SPD_DN"], accel_max_xy_m_s2=params["WP_ACC"])
 
 
+def wind_params(fault: tuple[float, float, float, float, float]):
+    """The physics' wind for a ``wind:`` fault (N, E, D, gust std, gust time constant)."""
+    from sparo_sim.physics import WindParams
+
+    n, e, d, std, tau = fault
+    return WindParams(constant_ned_m_s=(n, e, d), gust_std_m_s=std, gust_time_constant_s=tau)
+
+
 class Simulator:
     def __init__(self, config: SimConfig | None = None, *, physics=None, controller=None):
         from sparo_sim.controller import CopterController
@@ -68,8 +79,12 @@ class Simulator:
             else:
                 raise ValueError(f"origin must be 'vehicle' or 'ground', not {config.origin!r}")
             physics = make(config.mission or {}, payload_kg=config.payload_kg,
-                           wind=WindParams(constant_ned_m_s=tuple(config.wind_ned_m_s)), seed=config.seed)
+                           wind=WindParams(constant_ned_m_s=tuple(config.wind_ned_m_s),
+                                           gust_std_m_s=config.gust_std_m_s,
+                                           gust_time_constant_s=config.gust_time_constant_s), seed=config.seed)
         self.physics = physics
+        self._base_wind = physics.wind_params   # what a cleared wind fault goes back to
+        self._wind_fault = None
         # The vehicle starts standing on its feet at the local origin (= home), whatever the
         # mission's start_m: with origin "vehicle" its centre of mass is then at z = 0. Only the
         # vehicle is placed: a physics handed in keeps its battery and collision log.
@@ -80,7 +95,7 @@ class Simulator:
         self.link = None
         if config.mavlink is not None:
             direction, address = config.mavlink
-            self.link = MavlinkLink(direction, address, self.faults)
+            self.link = MavlinkLink(direction, address, self.faults, gcs=config.gcs)
         self.autopilot = Autopilot(self.link, params, AutopilotOptions(ekf_ready_s=config.ekf_ready_s,
                                                                        stream_default=config.stream_default),
                                    self.faults)
@@ -93,6 +108,8 @@ class Simulator:
             from sparo_sim.event_log import EventLog
             self.events = EventLog(self.physics, config.events_log)
         self.steps = 0
+        self.speedup, self.max_speed = 1.0, False   # the pace of run(); set_pace() changes it at run time
+        self._pace_changed = False
         self.motor_fractions = (0.0,) * len(self.physics.frame.motors)
 
     # ------------------------------------------------------------------ one tick
@@ -101,6 +118,9 @@ class Simulator:
         state = ph.state
         ph.gripper.fault_no_close = self.faults.gripper_no_close
         ph.gripper.fault_no_open = self.faults.gripper_no_open
+        if self.faults.wind != self._wind_fault:
+            self._wind_fault = self.faults.wind
+            ph.set_wind(self._base_wind if self._wind_fault is None else wind_params(self._wind_fault))
         ap.handle_io(state, ph.battery)
         target = ap.run(self.dt_s)
         if target is None:
@@ -121,14 +141,29 @@ class Simulator:
         for _ in range(int(round(sim_s / self.dt_s))):
             self.step()
 
+    def set_pace(self, speedup: float | None = None, max_speed: bool = False) -> None:
+        """Change the pace of a running :meth:`run` (truth channel ``pace``): ``speedup`` x real
+        time, or as fast as possible. E.g. a test or a benchmark whose client has gone lets the
+        rest of the flight (a failsafe landing) run fast."""
+        if speedup is not None and not speedup > 0.0:
+            raise ValueError("speedup must be > 0")
+        self.speedup = float(speedup) if speedup is not None else self.speedup
+        self.max_speed = bool(max_speed)
+        self._pace_changed = True
+
     def run(self, speedup: float = 1.0, max_speed: bool = False, should_stop=lambda: False) -> None:
         """Step until ``should_stop()``; paced at ``speedup`` x real time with absolute deadlines."""
+        self.speedup, self.max_speed = speedup, max_speed
         period_s = self.dt_s / speedup
         wall0 = time.monotonic()
         n = 0
         while not should_stop():
             self.step()
             n += 1
+            if self._pace_changed:
+                self._pace_changed = False
+                period_s, max_speed = self.dt_s / self.speedup, self.max_speed
+                wall0, n = time.monotonic(), 0
             if max_speed:
                 continue
             delay_s = wall0 + n * period_s - time.monotonic()
@@ -166,8 +201,6 @@ class Simulator:
             "setpoints": ap.setpoint_stats(),
             "statustexts": [{"time_s": t, "severity": sev, "text": txt} for t, sev, txt in ap.statustexts[-50:]],
             "faults": self.faults.describe(),
-            "link": None if self.link is None else {"packets_in": self.link.packets_in,
-                                                    "packets_out": self.link.packets_out,
-                                                    "peer": list(self.link.peer) if self.link.peer else None},
+            "link": None if self.link is None else self.link.info(),
         })
         return truth

@@ -10,6 +10,8 @@ Request ``{"id": 7, "cmd": "state"}``; response ``{"id": 7, "ok": true, "result"
   winding angle, attached target, events), battery, failsafes, recent STATUSTEXTs, faults
 - ``fault`` with ``"spec": "cut:3"`` -> injects a fault now (grammar in :mod:`sparo_sim.faults`)
 - ``clear_faults``
+- ``pace`` with ``"speedup": K`` or ``"max_speed": true`` -> the emulated simulator runs on at that
+  pace (not the ArduPilot JSON backend, whose pace ArduPilot sets)
 
 Python side: :class:`TruthClient` (talks to a running simulator) and :class:`SimProcess` (starts
 ``sparo-sim`` as a subprocess on free loopback ports, waits until it answers, stops it).
@@ -111,9 +113,13 @@ class TruthServer:
             elif cmd == "clear_faults":
                 self.sim.faults.clear()
                 result = self.sim.faults.describe()
+            elif cmd == "pace" and hasattr(self.sim, "set_pace"):
+                speedup = req.get("speedup")
+                self.sim.set_pace(None if speedup is None else float(speedup), bool(req.get("max_speed", False)))
+                result = {"speedup": self.sim.speedup, "max_speed": self.sim.max_speed}
             else:
                 return {"id": rid, "ok": False, "error": f"unknown cmd {cmd!r}"}
-        except FaultSpecError as exc:
+        except (FaultSpecError, ValueError, TypeError) as exc:
             return {"id": rid, "ok": False, "error": str(exc)}
         return {"id": rid, "ok": True, "result": result}
 
@@ -170,6 +176,13 @@ class TruthClient:
 
     def clear_faults(self) -> dict:
         return self.request("clear_faults")
+
+    def pace(self, speedup: float | None = None, max_speed: bool = False) -> dict:
+        """Run the (emulated) simulator on at ``speedup`` x real time, or as fast as possible."""
+        fields: dict = {"max_speed": bool(max_speed)}
+        if speedup is not None:
+            fields["speedup"] = float(speedup)
+        return self.request("pace", **fields)
 
     def wait_for(self, predicate, timeout_s: float, poll_s: float = 0.05) -> dict:
         """Poll ``state()`` until ``predicate(state)`` is true; returns that state or raises TimeoutError."""
