@@ -123,7 +123,7 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
                   sim_args: Sequence[str] = (), ekf_ready_s: float = 2.0, connect_timeout_s: float = 30.0,
                   handle_signals: bool = True, control: bool = True, vehicle: str = "sim",
                   arducopter: str | Path | None = None, sitl_script: str | Path | None = None,
-                  speedup: float | None = None, gcs: str | None = None) -> ExitCode:
+                  speedup: float | None = None, gcs: str | None = None, instance: int = 0) -> ExitCode:
     """Start the simulated ArduCopter (`sparo-sim MISSION`) on a free loopback port, fly the
     mission through MAVSDK with `flight.run_mission`, stop the simulator. Same exit codes as `run`.
     `vehicle="arducopter"`: instead, the user's ArduCopter SITL binary `arducopter` (real flight
@@ -131,7 +131,8 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     (`sim_args` are extra options of that script, `speedup` its --speedup).
     `gcs="HOST:PORT"`: the vehicle also sends its MAVLink to a ground station there (MAVProxy,
     QGroundControl listening with udpin) and obeys it: `sparo-sim --gcs`, ArduCopter's SERIAL1
-    (`--serial1 udpclient:HOST:PORT`). A mode change from there is a pilot override."""
+    (`--serial1 udpclient:HOST:PORT`). A mode change from there is a pilot override.
+    `instance`: ArduCopter's -I N (its ports +10 N), for running beside other SITL instances."""
     if not mission.source or not Path(mission.source).exists():
         if echo:
             echo("error: dry-run needs the mission as a file (the simulator reads it)")
@@ -149,7 +150,7 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     gcs_args = ["--gcs", str(gcs)] if gcs else []
     if vehicle == "arducopter":
         cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
-                                      extra=[*sim_args, *gcs_args, "--events-log", str(events_log)])
+                                      instance=instance, extra=[*sim_args, *gcs_args, "--events-log", str(events_log)])
         # a fresh vehicle for every dry run (--wipe), its eeprom, logs and backend log kept here
         env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable),   # the venv has sparo_sim
                "SPARO_SITL_RUN_DIR": str(log_dir / "sitl")}
