@@ -11,6 +11,7 @@ import json
 import math
 import os
 import signal
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
@@ -129,6 +130,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, abort_on_signal(ex, sig))
                 signals_installed.append(sig)
+        signals_installed += install_fault_hooks(loop, log)
         if on_executor is not None:
             on_executor(ex)
         code = await ex.run()
@@ -186,6 +188,36 @@ def _log_tlog(log, port, tlog_path: Path, say: Echo | None) -> None:
     if say:
         say(f"{log.now_s():8.2f}  capture  {tlog_path}: {stats.from_vehicle} packets from the vehicle, "
             f"{stats.to_vehicle} to it")
+
+
+# ------------------------------------------------------------------ test hook (off by default)
+FAULT_HOOKS_ENV = "SPARO_FAULT_HOOKS"          # "1" enables the hooks below (bench/fault_campaign.py)
+FAULT_STALL_ENV = "SPARO_FAULT_STALL_S"        # how long SIGUSR1 blocks the event loop [s], default 1
+STALL_SIGNAL = signal.SIGUSR1
+
+
+def install_fault_hooks(loop: asyncio.AbstractEventLoop, log) -> list[int]:
+    """A diagnostic TEST HOOK, never enabled in flight: with SPARO_FAULT_HOOKS=1 in the environment,
+    SIGUSR1 blocks this process's event loop for SPARO_FAULT_STALL_S seconds (default 1.0), as a
+    blocking call in a phase would, while every thread (MAVSDK's heartbeats and resend, the
+    watchdog thread, the log's flusher) keeps running. SIGSTOP would freeze all of them: a
+    different fault. Logs `fault_hook_stall` before and `fault_hook_stall_end` after. Returns the
+    signals it installed (for removal)."""
+    if os.environ.get(FAULT_HOOKS_ENV) != "1":
+        return []
+    try:
+        stall_s = float(os.environ.get(FAULT_STALL_ENV, "1.0"))
+    except ValueError:
+        stall_s = 1.0
+
+    def stall() -> None:
+        log.event("fault_hook_stall", stall_s=stall_s)
+        time.sleep(stall_s)            # deliberately blocks the event loop: that is the fault
+        log.event("fault_hook_stall_end", stall_s=stall_s)
+
+    loop.add_signal_handler(STALL_SIGNAL, stall)
+    log.event("fault_hooks", enabled=True, stall_signal=STALL_SIGNAL.name, stall_s=stall_s)
+    return [STALL_SIGNAL]
 
 
 def abort_on_signal(ex, sig: int):
