@@ -280,6 +280,7 @@ class MavWatch(threading.Thread):
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
         self.armed, self.mode, self.stop = None, None, threading.Event()
         self.vehicle = None
+        self.statustexts: list[str] = []
 
     def run(self) -> None:
         next_hb = 0.0
@@ -287,8 +288,12 @@ class MavWatch(threading.Thread):
             if self.vehicle and time.monotonic() >= next_hb:
                 next_hb = time.monotonic() + 1.0
                 self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)      # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
-            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            if msg is None or msg.autopilot != 3 or msg.type == 6:
+            msg = self.conn.recv_match(type=["HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=0.2)
+            if msg is not None and msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == 1:
+                text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+                self.statustexts.append(text.rstrip("\x00"))
+                continue
+            if msg is None or msg.get_type() != "HEARTBEAT" or msg.autopilot != 3 or msg.type == 6:
                 continue
             self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
             self.armed = bool(msg.base_mode & 128)
@@ -534,8 +539,9 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         rec["end_state"] = end_state(final)
         rec["end_mode"] = (final or {}).get("mode")
         rec["end_pos_enu_m"] = [round(x, 3) for x in (final or {}).get("pos_enu_m", [])]
-        rec["statustexts"] = [s["text"] for s in (final or {}).get("statustexts", [])
-                              if any(k in s["text"] for k in ("ailsafe", "Disarm", "Land", "Mode", "Battery"))][-12:]
+        texts = [s["text"] for s in (final or {}).get("statustexts", [])] if watch is None else watch.statustexts
+        rec["statustexts"] = [t for t in texts if any(k in t for k in ("ailsafe", "Disarm", "Land", "Mode",
+                                                                       "Battery", "Crash", "Lost"))][-12:]
         _stop(vehicle, signal.SIGINT, 20.0)
         vehicle = None
         try:
@@ -666,6 +672,31 @@ def markdown(meta: dict, cells: list[dict], vehicle: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def render(args) -> int:
+    runs: dict[tuple, dict] = {}
+    metas = []
+    for path in args.render:
+        data = json.loads(Path(path).read_text())
+        metas.append(data.get("meta", {}))
+        for r in data.get("runs", []):
+            runs[(r["fault"], r["phase"], r["index"])] = r
+    records = list(runs.values())
+    meta = dict(metas[0])
+    if len(metas) > 1:
+        meta["command"] = " + ".join(m.get("command", "?") for m in metas)
+        meta["wall_s"] = sum(m.get("wall_s", 0.0) for m in metas)
+        meta["load_end"] = metas[-1].get("load_end")
+        meta["date"] = " / ".join(sorted({m.get("date", "?") for m in metas}))
+        meta["commit"] = " / ".join(sorted({m.get("commit", "?") for m in metas}))
+    summary = summarise(records)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{args.name}.json").write_text(json.dumps({"meta": meta, "cells": summary, "runs": records}, indent=1) + "\n")
+    (out / f"{args.name}.md").write_text(markdown(meta, summary, meta.get("vehicle", "sim")))
+    print(f"{out / (args.name + '.md')}: {len(records)} runs")
+    return 0
+
+
 def _git_commit() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
@@ -686,6 +717,13 @@ def select_cells(args) -> list[tuple[str, str]]:
                 raise SystemExit(f"fault_campaign: --cells {item}: no such cell (see --list)")
             wanted += [m for m in match if m not in wanted]
         cells = wanted
+    if args.exclude:
+        drop = set()
+        for item in args.exclude.split(","):
+            fault, _, phase = item.strip().partition("@")
+            drop |= {(f, p) for f, p in cells if re.fullmatch(fault.replace("*", ".*"), f)
+                     and re.fullmatch((phase or "*").replace("*", ".*"), p)}
+        cells = [c for c in cells if c not in drop]
     if args.faults:
         names = args.faults.split(",")
         unknown = set(names) - set(FAULTS)
@@ -714,8 +752,14 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=str(ROOT / "bench" / "results"))
     p.add_argument("--name", default="fault_campaign")
     p.add_argument("--work", help="where the runs' logs go (default: a new temp directory, kept)")
+    p.add_argument("--exclude", help="FAULT@PHASE,... to leave out (globs)")
     p.add_argument("--list", action="store_true", help="print the cells and exit")
+    p.add_argument("--render", nargs="+", metavar="JSON",
+                   help="only write the markdown (and merged JSON) again from earlier results; a later file's "
+                        "run replaces an earlier one of the same cell and index")
     args = p.parse_args(argv)
+    if args.render:
+        return render(args)
     cells = select_cells(args)
     if args.list:
         for f, ph in cells:
@@ -764,7 +808,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted: writing what ran", file=sys.stderr)
     wall = time.monotonic() - t0
-    meta = {"command": "python bench/fault_campaign.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+    argv_used = list(argv if argv is not None else sys.argv[1:])
+    shown = [f"'<{len(args.cells.split(','))} cells: see the JSON>'" if i > 0 and argv_used[i - 1] == "--cells"
+             and len(a) > 120 else (f"'{a}'" if any(ch in a for ch in "*,@ ") else a)
+             for i, a in enumerate(argv_used)]
+    meta = {"command": "python bench/fault_campaign.py " + " ".join(shown), "argv": argv_used,
             "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "commit": _git_commit(),
             "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
             "load_start": load0, "load_end": " ".join(f"{x:.2f}" for x in os.getloadavg()),

@@ -42,9 +42,9 @@ def test_seeds_are_stable_and_distinct():
 
 def test_cells_filter(tmp_path):
     class A:
-        vehicle, cells, faults, phases = "sim", "cut-*@perch,wind", None, None
+        vehicle, cells, faults, phases, exclude = "sim", "cut-*@perch,wind", None, None, "wind@land"
     assert fc.select_cells(A) == [("cut-0.5s", "perch"), ("cut-3s", "perch"), ("cut-permanent", "perch")] + \
-        [("wind", p) for p in fc.PHASES]
+        [("wind", p) for p in fc.PHASES if p != "land"]
 
 
 def test_log_check(tmp_path):
