@@ -83,6 +83,7 @@ FALL_SPEED_M_S = 2.0
 TOUCHDOWN_SPEED_M_S = 1.2
 TOUCHDOWN_ZONE_M = 0.25
 KILL_LOG_SLACK_S = 1.0
+EXIT_WAIT_S = 60.0            # after its result line the application must have exited by then
 SAFE_ENDS = ("landed, disarmed", "perched, armed", "perched, disarmed")
 
 
@@ -415,7 +416,9 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                 if vehicle.poll() is not None or time.monotonic() > up_deadline:
                     raise RuntimeError("the simulated vehicle did not come up (see vehicle.log)")
         # ------------------------------------------------------------ the application
-        env = {**os.environ, "XDG_RUNTIME_DIR": str(xdg), "PYTHONUNBUFFERED": "1"}
+        # PYTHONFAULTHANDLER: a process that does not exit gets SIGABRT first, which prints every
+        # thread's stack to mission.out (then SIGKILL)
+        env = {**os.environ, "XDG_RUNTIME_DIR": str(xdg), "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
         if fd.kind == "stall":
             env.update(SPARO_FAULT_HOOKS="1", SPARO_FAULT_STALL_S=str(fd.stall_s))
         mcmd = [_exe("sparo-mission"), "run", str(mission), "--connect", url, "--log-dir", str(log_dir),
@@ -545,11 +548,15 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         _stop(vehicle, signal.SIGINT, 20.0)
         vehicle = None
         try:
-            rec["exit_code"] = mission_proc.wait(60.0)       # the report may still be drawn
+            rec["exit_code"] = mission_proc.wait(EXIT_WAIT_S)       # the report may still be drawn
         except subprocess.TimeoutExpired:
+            rec["exit_hung"] = True        # ended its flight but the process does not exit: its stacks, then kill
+            _stop(mission_proc, signal.SIGABRT, 5.0)
             _stop(mission_proc, signal.SIGKILL, 5.0, group=True)
             rec["exit_code"] = mission_proc.returncode
         _kill_group(mission_proc)
+        if rec["exit_code"] < 0 and fd.kind != "sigkill":
+            rec["exit_why"] = exit_why(run.dir, rec["exit_code"], rec.get("exit_hung", False))
         from sparo_sim.event_log import read_events
 
         events = read_events(events_path)
@@ -589,6 +596,19 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
     return rec
 
 
+def exit_why(run_dir: Path, code, hung: bool = False) -> str:
+    """Why an application process ended with a signal, from its output."""
+    try:
+        text = (Path(run_dir) / "mission.out").read_text(errors="replace")
+    except OSError:
+        text = ""
+    if "Mavsdk is being destroyed while things it handed out are still alive" in text:
+        return "MAVSDK aborted the process in destroy(): a System still referenced by a plugin"
+    if hung or code == -9:
+        return f"had not exited {EXIT_WAIT_S:.0f} s after its result line (killed)"
+    return ""
+
+
 def _target_names(mission: Path) -> list[str]:
     import yaml
 
@@ -602,7 +622,8 @@ def summarise(records: list[dict]) -> list[dict]:
     for r in records:
         c = cells.setdefault((r["fault"], r["phase"]), {"fault": r["fault"], "phase": r["phase"], "runs": 0,
                                                          "safe": 0, "logs_ok": 0, "outcomes": {}, "end_states": {},
-                                                         "injected_in": {}, "wall_s": 0.0, "unsafe": [], "lost_logs": []})
+                                                         "injected_in": {}, "wall_s": 0.0, "unsafe": [], "lost_logs": [],
+                                                         "bad_exits": []})
         c["runs"] += 1
         c["safe"] += bool(r.get("safe"))
         c["logs_ok"] += bool(r.get("log", {}).get("ok"))
@@ -617,6 +638,9 @@ def summarise(records: list[dict]) -> list[dict]:
             c["unsafe"].append({"seed": r["seed"], "end_state": es, "hazards": r.get("hazards", []),
                                 "error": r.get("error"), "reason": r.get("reason"), "hung": r.get("hung"),
                                 "statustexts": r.get("statustexts", [])})
+        code = r.get("exit_code")
+        if isinstance(code, int) and code < 0 and FAULTS[r["fault"]].kind != "sigkill":
+            c["bad_exits"].append({"seed": r["seed"], "exit_code": code, "why": r.get("exit_why", "")})
         if not r.get("log", {}).get("ok"):
             c["lost_logs"].append({"seed": r["seed"], "why": r.get("log", {}).get("why")})
     return list(cells.values())
@@ -665,6 +689,13 @@ def markdown(meta: dict, cells: list[dict], vehicle: str) -> str:
         out.append(f"- **{c['fault']} @ {c['phase']}** (seed {u['seed']}): end state *{u['end_state']}*"
                    + (f"; {why}" if why else "") + f"; mission: {u.get('reason')}"
                    + (f"; autopilot: {' / '.join(u['statustexts'][-6:])}" if u.get("statustexts") else ""))
+    bad_exit = [(c, x) for c in cells for x in c["bad_exits"]]
+    out += ["", "## Application exits", "",
+            "Runs whose `sparo-mission` process did not end with an exit code of `conventions.md` (other than "
+            "the SIGKILL fault's own): -6 is SIGABRT, -9 a process killed by the campaign "
+            f"{EXIT_WAIT_S:.0f} s after its result line because it had not exited.", ""]
+    out += ["None."] if not bad_exit else [f"- **{c['fault']} @ {c['phase']}** (seed {x['seed']}): exit {x['exit_code']}"
+                                             + (f" - {x['why']}" if x.get("why") else "") for c, x in bad_exit]
     lost = [(c, x) for c in cells for x in c["lost_logs"]]
     out += ["", "## Lost logs", ""]
     out += ["None."] if not lost else [f"- **{c['fault']} @ {c['phase']}** (seed {x['seed']}): {x['why']}"
@@ -679,6 +710,9 @@ def render(args) -> int:
         data = json.loads(Path(path).read_text())
         metas.append(data.get("meta", {}))
         for r in data.get("runs", []):
+            code = r.get("exit_code")
+            if "exit_why" not in r and isinstance(code, int) and code < 0 and FAULTS[r["fault"]].kind != "sigkill":
+                r["exit_why"] = exit_why(Path(r.get("dir", "")), code)
             runs[(r["fault"], r["phase"], r["index"])] = r
     records = list(runs.values())
     meta = dict(metas[0])
