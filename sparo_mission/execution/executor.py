@@ -47,6 +47,7 @@ MONITOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.1       # the observer (live view) gets a snapshot this often
 TELEMETRY_POLL_S = 0.01
 LINK_STALE_S = 0.5          # telemetry (>= 4 Hz of several streams) this old: the link is gone
+LINK_BACK_ATTRIBUTION_S = 1.0   # a mode change first seen this soon after the link is back came during the loss
 BATTERY_LOW_FOR_S = 2.0
 
 
@@ -138,8 +139,12 @@ class MissionModel:
     def note_override(self, ev) -> None:
         d = self._ex.data
         d.aborting = True
-        d.conclude(Outcome.ABORTED, f"pilot override (mode {ev.kwargs.get('mode', '?')})")
-        self._ex.last_abort = {"interrupted": self.state, "reaction": "stopped sending; the pilot has control",
+        cause = ev.kwargs.get("cause", "pilot")
+        mode = ev.kwargs.get("mode", "?")
+        d.conclude(Outcome.ABORTED, f"pilot override (mode {mode})" if cause == "pilot"
+                   else f"mode {mode} {cause}")
+        who = "the pilot" if cause == "pilot" else "the autopilot"
+        self._ex.last_abort = {"interrupted": self.state, "reaction": f"stopped sending; {who} has control",
                                "reason": d.reason}
 
     def note_operator(self, ev) -> None:
@@ -273,6 +278,8 @@ class Executor:
         self._ctx: _Ctx | None = None
         self._watching = False          # the in-flight monitors: from arming until a pilot override
         self._pilot_has_control = False
+        self._link_stale_since: float | None = None   # set by the link monitor while telemetry is stale
+        self._link_resumed_at_s = -math.inf
         self._once: set[str] = set()
         self._connected = False
         self.phases_seen: list[str] = []
@@ -565,8 +572,13 @@ class Executor:
             self._pilot_has_control = True
             self.streamer.clear_source()
             self._watching = False
-            self.event("pilot_override", mode=st.mode, state=self.model.state)
-            self._post_once("override", Trigger.OVERRIDE, mode=st.mode)
+            # A change that came while our link was down (or is first seen as it comes back) was
+            # most likely the autopilot's own GCS failsafe; nobody on our link commanded it.
+            during_outage = (self._link_stale_since is not None
+                             or self.clock() - self._link_resumed_at_s <= LINK_BACK_ATTRIBUTION_S)
+            cause = "during a link loss: the autopilot's failsafe or the pilot" if during_outage else "pilot"
+            self.event("pilot_override", mode=st.mode, state=self.model.state, cause=cause)
+            self._post_once("override", Trigger.OVERRIDE, mode=st.mode, cause=cause)
 
     async def _publish_status(self) -> None:
         while True:
@@ -579,9 +591,11 @@ class Executor:
         than safety.link_resume_s (at most the autopilot's FS_GCS_TIMEOUT: until then the vehicle
         is still ours) the mission aborts and the autopilot's failsafe is in charge."""
         stale_since = None
+        lost_logged = False
         limit_s = self.mission.safety.link_resume_s
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S)
+            self._link_stale_since = stale_since
             if not self._watching and not self._pilot_has_control:
                 stale_since = None            # on the ground: preflight checks the link itself
                 continue
@@ -593,13 +607,17 @@ class Executor:
                 if stale_since is not None:
                     self.event("link_resumed", outage_s=round(now - stale_since, 3), state=self.model.state,
                                mode=st.mode)
-                    stale_since = None
+                    stale_since = self._link_stale_since = None
+                    self._link_resumed_at_s = now
+                    lost_logged = False
                 continue
             if stale_since is None:
                 # the silence began when the newest message came (a port without ages: now)
                 stale_since = now - (age_s if math.isfinite(age_s) else 0.0)
+                self._link_stale_since = stale_since
                 self.event("link_stale", state=self.model.state, telemetry_age_s=round(age_s, 3))
-            if now - stale_since >= limit_s and not self._pilot_has_control:
+            if now - stale_since >= limit_s and not self._pilot_has_control and not lost_logged:
+                lost_logged = True            # once per outage (the trigger itself is posted once)
                 self.event("link_lost", state=self.model.state, outage_s=round(now - stale_since, 3))
                 self._post_once("link", Trigger.LINK_LOST)
 

@@ -287,6 +287,35 @@ async def test_link_loss_and_recovery(flight):
     assert link.state.stamp_s > stamp, "telemetry not flowing after the reconnect"
 
 
+async def test_close_waits_for_calls_still_inside_mavsdk(flight):
+    """Mavsdk.destroy() with a plugin call still running aborts the process ("Mavsdk is being
+    destroyed while things it handed out are still alive"): seen in the fault campaign when the
+    mission ended just as the link came back and the stream requests were in flight. close()
+    lets every call on the link's pool finish first, even one whose task was cancelled."""
+    link = flight.link
+    await link.wait_ready(30.0)
+    call = asyncio.ensure_future(link._blocking(time.sleep, 0.6))
+    await asyncio.sleep(0.05)
+    call.cancel()
+    await flight.inject("cut:4")
+    await flight.until(lambda: link.reconnects >= 1, 15.0, "reconnect noticed")
+    await link.close()   # the reconnect's stream requests may be in flight: an abort here kills the test run
+    with pytest.raises(VehicleError, match="not connected"):
+        await link._blocking(time.sleep, 0.0)
+
+
+async def test_close_joins_a_cancelled_call_before_destroying(flight):
+    link = flight.link
+    await link.wait_ready(30.0)
+    done = []
+    call = asyncio.ensure_future(link._blocking(lambda: (time.sleep(0.6), done.append(1))))
+    await asyncio.sleep(0.05)
+    call.cancel()
+    t0 = time.monotonic()
+    await link.close()
+    assert done == [1] and time.monotonic() - t0 >= 0.5
+
+
 async def test_commands_fail_with_a_clear_error(flight):
     link = flight.link
     await link.wait_ready(30.0)

@@ -483,7 +483,39 @@ async def test_link_loss_in_approach_stops_and_fails(tmp_path):
     code, ex, v, lines = await fly(tmp_path, during=during)
     assert code == ExitCode.FAILED_IN_FLIGHT
     assert lines[-1]["reason"] == "link lost"
-    assert events(lines, "link_lost")
+    (lost,) = events(lines, "link_lost")        # once per outage, not once per monitor tick
+    assert lost["state"] in ("approach", "perch") and lost["outage_s"] >= 2.0   # the fake approach is short
+
+
+async def test_the_failsafe_mode_change_during_a_link_loss_is_not_called_a_pilot(tmp_path):
+    """The link goes for 3 s and the autopilot's GCS failsafe lands meanwhile: seen as the link
+    comes back, that LAND is attributed to the outage, not to a pilot."""
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        v.link_ok = False
+        await asyncio.sleep(2.5)
+        v.mode = "LAND"                           # not through the port: the autopilot's own
+        await asyncio.sleep(0.5)
+        v.link_ok = True
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.ABORTED
+    (override,) = events(lines, "pilot_override")
+    assert override["mode"] == "LAND" and override["cause"].startswith("during a link loss")
+    assert lines[-1]["reason"] == "mode LAND during a link loss: the autopilot's failsafe or the pilot"
+    abort = [x for x in lines if x["kind"] == "phase" and x["phase"] == "abort"][-1]
+    assert abort["interrupted"] == "abort.lost" and "the autopilot has control" in abort["reaction"]
+
+
+async def test_a_mode_change_with_the_link_up_is_the_pilot(tmp_path):
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        v.mode = "LOITER"
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    (override,) = events(lines, "pilot_override")
+    assert code == ExitCode.ABORTED and override["cause"] == "pilot"
+    assert lines[-1]["reason"] == "pilot override (mode LOITER)"
 
 
 async def test_a_short_link_loss_is_ridden_out_and_the_mission_completes(tmp_path):
@@ -511,7 +543,8 @@ async def test_a_long_link_loss_while_perched_then_back_is_the_perched_wait(tmp_
         v.link_ok = True
 
     code, ex, v, lines = await fly(tmp_path, during=during)
-    assert events(lines, "link_lost") and events(lines, "link_back") and events(lines, "reconnected_perched")
+    assert len(events(lines, "link_lost")) == 1
+    assert events(lines, "link_back") and events(lines, "reconnected_perched")
     assert phases(lines)[-2:] == ["abort", "done"] and events(lines, "stay_perched")
     assert v.attached_to == 0 and v.armed and "land" not in v.commands
     assert lines[-1]["reason"] == "link lost"

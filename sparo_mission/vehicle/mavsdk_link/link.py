@@ -32,8 +32,8 @@ from pathlib import Path
 
 from mavsdk import Configuration, LogLevel, Mavsdk, log_subscribe
 from mavsdk.asyncio import System
-from mavsdk.asyncio.plugins.action import ActionAsync, ActionError
-from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.param import Param
 from mavsdk.exceptions import ConnectionError as MavsdkConnectionError
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
 from mavsdk.plugins.telemetry import Telemetry, TelemetryError
@@ -138,7 +138,11 @@ class MavsdkLink:
         self._system: System | None = None
         self._telemetry_plugin: Telemetry | None = None
         self._direct: MavlinkDirect | None = None
-        self._action: ActionAsync | None = None
+        self._action: Action | None = None
+        # Every blocking MAVSDK call runs on this pool, and close() waits for it before destroying
+        # MAVSDK: a call still inside a plugin (a stream request after a reconnect, a command
+        # waiting for its ACK) when Mavsdk.destroy() runs makes MAVSDK abort the process.
+        self._calls: concurrent.futures.ThreadPoolExecutor | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._mode_listeners: list[Callable[[str, str, bool], None]] = []
@@ -200,8 +204,9 @@ class MavsdkLink:
                 raise VehicleError(f"cannot open connection {url!r} for recording: {exc}") from exc
             if self._recorder is None:
                 self._status(f"no MAVLink capture for {url} (this URL form cannot be relayed)")
+        self._calls = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="mavsdk-call")
         try:
-            await self._loop.run_in_executor(None, self._mavsdk.add_any_connection_with_handle, mavsdk_url)
+            await self._blocking(self._mavsdk.add_any_connection_with_handle, mavsdk_url)
         except MavsdkConnectionError as exc:  # e.g. CONNECTION_URL_INVALID, port in use
             raise VehicleError(f"cannot open connection {url!r}: {exc}") from exc
 
@@ -219,8 +224,8 @@ class MavsdkLink:
         # newest value; send() must not wait for the executor); the rest are the asyncio ones.
         self._telemetry_plugin = Telemetry(raw_system)
         self._direct = MavlinkDirect(raw_system)
-        self._action = ActionAsync(self._system)
-        self.parameters.plugin = ParamAsync(self._system)
+        self._action = Action(raw_system)
+        self.parameters.attach(Param(raw_system), self._blocking)
         self._hold_message = _message("COMMAND_LONG", self.target_sysid,
                                       wire.set_mode_fields(self.target_sysid, "BRAKE"))
         self.telemetry.subscribe(self._telemetry_plugin, self._direct)
@@ -255,7 +260,7 @@ class MavsdkLink:
             setter = getattr(self._telemetry_plugin, f"set_rate_{name}")
             for attempt in range(3):
                 try:
-                    await self._loop.run_in_executor(None, setter, rate_hz)
+                    await self._blocking(setter, rate_hz)
                     failures.pop(name, None)
                     break
                 except TelemetryError as exc:
@@ -298,20 +303,25 @@ class MavsdkLink:
         await cancel_and_wait(*self._tasks)
         self._tasks.clear()
         self.telemetry.unsubscribe_all()
-        if self._send_pool is not None:
-            self._send_pool.shutdown(wait=True)
-            self._send_pool = None
+        loop = asyncio.get_running_loop()
+        # Calls still inside MAVSDK end first (each is bounded by MAVSDK's own timeouts and
+        # retries, ~1-3 s; a cancelled task does not stop its thread), then MAVSDK goes.
+        for pool in (self._send_pool, self._calls):
+            if pool is not None:
+                await loop.run_in_executor(None, lambda p=pool: p.shutdown(wait=True, cancel_futures=True))
+        self._send_pool = self._calls = None
         # Plugins die with MAVSDK: make later calls fail cleanly ("not connected"), not in C.
         self._direct = self._telemetry_plugin = None
-        self._action = self.parameters.plugin = None
+        self._action = None
+        self.parameters.detach()
         self._hold_message = None
         if self._mavsdk is not None:
             mavsdk, self._mavsdk = self._mavsdk, None
             # destroy() joins MAVSDK's threads: keep the loop free meanwhile.
-            await asyncio.get_running_loop().run_in_executor(None, mavsdk.destroy)
+            await loop.run_in_executor(None, mavsdk.destroy)
         if self._recorder is not None:
             recorder, self._recorder = self._recorder, None
-            await asyncio.get_running_loop().run_in_executor(None, recorder.close)
+            await loop.run_in_executor(None, recorder.close)
             self.tlog_stats = recorder.stats
         self.telemetry.connected = False
 
@@ -434,7 +444,7 @@ class MavsdkLink:
         previous = self.modes.command(mode)
         message = _message("COMMAND_LONG", self.target_sysid, wire.set_mode_fields(self.target_sysid, mode))
         try:
-            await asyncio.get_running_loop().run_in_executor(None, self._send_command_sync, message, f"mode {mode}")
+            await self._blocking(self._send_command_sync, message, f"mode {mode}")
         except VehicleError:
             self.modes.command_failed(previous)
             raise
@@ -450,9 +460,19 @@ class MavsdkLink:
                 raise VehicleError(error() if callable(error) else error)
             await asyncio.sleep(0.02)
 
+    async def _blocking(self, fn: Callable, *args):
+        """Run a blocking MAVSDK call on the link's call pool (see close())."""
+        if self._calls is None:
+            raise VehicleError("not connected")
+        try:
+            future = self._calls.submit(fn, *args)
+        except RuntimeError as exc:  # the pool is shut down: close() is running
+            raise VehicleError("link closed") from exc
+        return await asyncio.wrap_future(future)
+
     async def _run_action(self, what: str, call) -> None:
         try:
-            await call()
+            await self._blocking(call)
         except ActionError as exc:
             detail = self.telemetry.recent_texts(max_age_s=3.0)
             raise VehicleError(f"{what} refused: {exc.result.name}" + (f": {detail}" if detail else "")) from exc

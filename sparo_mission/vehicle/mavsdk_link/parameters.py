@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
+from typing import Any
 
-from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
+from mavsdk.plugins.param import Param, ParamError
 
 from sparo_mission.vehicle import required_params
 from sparo_mission.vehicle.mavsdk_link.readiness import shipped_values
@@ -29,16 +30,28 @@ class ParameterStore:
     def __init__(self, gcs_sysid: int, on_status: Callable[[str], None]) -> None:
         self.sysid = gcs_sysid
         self._status = on_status
-        self.plugin: ParamAsync | None = None       # set while connected
+        self.plugin: Param | None = None            # set while connected (attach)
+        self._call: Callable[..., Awaitable[Any]] | None = None   # runs a blocking plugin call
         self.params: dict[str, float] = {}          # name -> value, as read from the vehicle
         self._is_int: dict[str, bool] = {}
         self.thrust_hover_norm: float | None = None  # MOT_THST_HOVER (None until read)
 
+    def attach(self, plugin: Param, call: Callable[..., Awaitable[Any]]) -> None:
+        """Use `plugin` (MAVSDK's blocking Param) through `call` (the link's call pool)."""
+        self.plugin, self._call = plugin, call
+
+    def detach(self) -> None:
+        self.plugin = self._call = None
+
+    async def _plugin(self, method: str, *args):
+        if self.plugin is None or self._call is None:
+            raise VehicleError(f"parameters: not connected ({method})")
+        return await self._call(getattr(self.plugin, method), *args)
+
     async def read_all(self) -> dict[str, float]:
         """Read every parameter once (falls back to the few we need, one by one)."""
-        assert self.plugin is not None
         try:
-            all_params = await asyncio.wait_for(self.plugin.get_all_params(), timeout=60.0)
+            all_params = await asyncio.wait_for(self._plugin("get_all_params"), timeout=60.0)
         except (ParamError, asyncio.TimeoutError) as exc:
             _log.warning("reading all parameters failed (%s); reading the few we need one by one", exc)
             await self._read_one_by_one()
@@ -61,14 +74,13 @@ class ParameterStore:
                 self._is_int[name] = is_int
 
     async def _get(self, name: str) -> tuple[float | None, bool]:
-        assert self.plugin is not None
         try:
-            return float(await self.plugin.get_param_float(name)), False
+            return float(await self._plugin("get_param_float", name)), False
         except ParamError as exc:
             if exc.result.name != "WRONG_TYPE":
                 return None, False
         try:
-            return float(await self.plugin.get_param_int(name)), True
+            return float(await self._plugin("get_param_int", name)), True
         except ParamError:
             return None, False
 
@@ -104,12 +116,11 @@ class ParameterStore:
         return changes
 
     async def _set(self, name: str, value: float) -> str:
-        assert self.plugin is not None
         try:
             if self._is_int.get(name, False):
-                await self.plugin.set_param_int(name, int(round(value)))
+                await self._plugin("set_param_int", name, int(round(value)))
             else:
-                await self.plugin.set_param_float(name, float(value))
+                await self._plugin("set_param_float", name, float(value))
         except ParamError as exc:
             raise VehicleError(f"setting {name} = {value:g} failed: {exc.result.name}") from exc
         change = f"{name} {self.params[name]:g} -> {value:g}"
