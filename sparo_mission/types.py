@@ -40,6 +40,7 @@ class Trigger(enum.StrEnum):
     UNUSABLE = "unusable"         # preflight: invalid input or vehicle unusable, nothing armed
     FAILED = "failed"             # the phase could not do its job
     MISSED = "missed"             # perch: no contact, or the confirm failed
+    REPLAN = "replan"             # approach: the trajectory no longer starts where the vehicle is (stream held)
     RETREATED = "retreated"       # at the safe point under the anchor
     NOT_OPENED = "not_opened"     # yaw_open: a guard was hit or the opening jammed
     ABORT = "abort"               # operator, low battery, the watchdog, an internal error

@@ -369,12 +369,15 @@ class Executor:
 
     def _hold_setpoint(self) -> Setpoint:
         """What the stream watchdog sends while our stream is late (from its thread too: reads
-        only the latest state). Free: hold where the vehicle is. Attached: level at its heading
-        with the thrust it has - a position target would make the position controller fight the
-        claws (a pendulum about the target)."""
+        only the latest state). Free: hold where the vehicle is. Attached and flying on thrust
+        (perch after contact, dwell, opening, the perched wait): level at its heading with the
+        thrust it has - a position target would make the position controller fight the claws (a
+        pendulum about the target). Attached but in position control (detach: the claws are
+        open, the vehicle carries itself): hold where it is - the perched thrust there is below
+        hover and would drop it (the fault campaign's loop-stall-1.5s@detach fell to the ground)."""
         st = self.port.state
-        if self.attached():
-            sp = self.streamer.last_setpoint
+        sp = self.streamer.last_setpoint
+        if self.attached() and (sp is None or isinstance(sp, RateThrustTarget)):
             thrust = sp.thrust_n if isinstance(sp, RateThrustTarget) else perched_thrust_for(self.mission)
             return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=thrust, q=level_quat(st.yaw_rad))
         return PositionTarget(p_m=tuple(st.p_m), yaw_rad=st.yaw_rad)

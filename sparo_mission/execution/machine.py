@@ -207,6 +207,9 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
     {"trigger": T.MISSED, "source": S.PERCH, "dest": S.RETREAT, "conditions": C.CAN_RETRY,
      "unless": C.ABORTING, "before": B.COUNT_RETRY},
     {"trigger": T.MISSED, "source": S.PERCH, "dest": S.LAND, "before": B.GIVE_UP},
+    {"trigger": T.REPLAN, "source": S.APPROACH, "dest": S.APPROACH, "conditions": C.CAN_RETRY,
+     "unless": C.ABORTING, "before": B.COUNT_RETRY},                   # plan again from where it is
+    {"trigger": T.REPLAN, "source": S.APPROACH, "dest": S.LAND, "before": B.GIVE_UP},
     {"trigger": T.RETREATED, "source": S.RETREAT, "dest": S.APPROACH},
     {"trigger": T.FAILED, "source": S.RETREAT, "dest": S.STAY},         # cannot move away: held? (guarded)
     {"trigger": T.FAILED, "source": [S.DWELL, S.RELEASE], "dest": S.STAY},  # e.g. disarmed while perched

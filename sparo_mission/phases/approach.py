@@ -4,15 +4,24 @@ While the planner works the previous phase's hold setpoint keeps streaming. The 
 over to perch at T - PERCH_LEAD_S; the same source keeps running in perch (no setpoint jump),
 and after T it keeps pushing the tip `push_above_anchor_m` past the anchor so that the gripper
 sees its activation force (9 N).
+
+If our stream was held meanwhile (a stalled loop: the watchdog sent position holds where the
+vehicle was), the trajectory is stale: it is indexed by time, so resuming it would jump the
+setpoint ahead by the stall and send the vehicle up under the target from wherever the hold left
+it (the fault campaign's loop-stall-1.5s@approach: rotors into the branch). The approach holds
+where it is, settles, and plans again (a retry).
 """
 from __future__ import annotations
 
-import asyncio
 
-from sparo_mission.phases.base import PhaseContext, PhaseResult, Source, now_s, returns, wrap_pi
+from sparo_mission.phases.base import (
+    PhaseContext, PhaseResult, Source, hold_position, norm, now_s, returns, wait_for, wrap_pi,
+)
 from sparo_mission.types import PositionTarget, Trigger
 
 PERCH_LEAD_S = 1.0             # perch (contact watch) starts this long before T
+SETTLE_M_S = 0.15              # after a held stream: plan again once this slow ...
+SETTLE_MAX_S = 3.0             # ... or after this long
 
 
 def trajectory_source(traj, push_m: float, push_speed_m_s: float) -> Source:
@@ -34,7 +43,7 @@ def trajectory_source(traj, push_m: float, push_speed_m_s: float) -> Source:
     return source
 
 
-@returns(Trigger.ARRIVED, Trigger.FAILED)
+@returns(Trigger.ARRIVED, Trigger.FAILED, Trigger.REPLAN)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     st = ctx.state
@@ -48,6 +57,17 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     data.trajectory = traj
     data.attached = False
     ctx.stream(trajectory_source(traj, m.perch.push_above_anchor_m, m.planner.contact_speed_m_s))
-    data.traj_started_s = now_s()
-    await asyncio.sleep(max(0.0, traj.duration_s - PERCH_LEAD_S))
-    return PhaseResult(Trigger.ARRIVED)
+    t0 = data.traj_started_s = now_s()
+    held = await wait_for(ctx, lambda s: ctx.stream_held_since(t0), max(0.0, traj.duration_s - PERCH_LEAD_S))
+    if not held:
+        return PhaseResult(Trigger.ARRIVED)
+    st = ctx.state
+    ctx.stream(hold_position(st.p_m, st.yaw_rad))
+    ctx.event("trajectory_abandoned", target=target.name, t_traj_s=round(now_s() - t0, 3), p_m=list(st.p_m),
+              reason="stream held")
+    # plan again once our stream is back (while it is late the watchdog holds; past its limit it
+    # aborts the mission) and the vehicle has settled
+    await wait_for(ctx, lambda s: not ctx.stream_held_since(now_s()) and norm(s.v_m_s) < SETTLE_M_S,
+                   m.safety.stream_stall_limit_s + SETTLE_MAX_S)
+    return PhaseResult(Trigger.REPLAN, "our setpoint stream was held: the trajectory no longer starts "
+                                       "where the vehicle is")

@@ -149,7 +149,10 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             break
 
         why = None
-        if ascent_since is not None and err[2] > r + PASS_ABOVE_M:
+        if ctx.stream_held_since(data.traj_started_s):
+            # a stalled loop: the time-indexed trajectory (or the ascent) resumed late is stale
+            why = "our setpoint stream was held before contact"
+        elif ascent_since is not None and err[2] > r + PASS_ABOVE_M:
             why = f"the tip went {err[2] - r:.2f} m past the top of the target"
         elif ascent_since is not None and now - ascent_since > FINAL_ASCENT_MAX_S:
             why = f"no contact {FINAL_ASCENT_MAX_S:.1f} s into the final ascent"

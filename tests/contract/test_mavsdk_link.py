@@ -494,8 +494,16 @@ async def test_link_records_a_tlog_readable_by_pymavlink(tmp_path):
     assert link.tlog_stats.from_vehicle > 10 and link.tlog_stats.to_vehicle > 0
     conn = mavutil.mavlink_connection(str(path))
     seen = set()
+    ours = []
     while (msg := conn.recv_match()) is not None:
         seen.add((msg.get_type(), msg.get_srcComponent()))
+        if msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == link.sysid:
+            ours.append(msg._timestamp)
     assert ("HEARTBEAT", 1) in seen                    # the autopilot (compid 1) ...
     assert ("LOCAL_POSITION_NED", 1) in seen           # ... streaming what the link asked for
     assert ("HEARTBEAT", link.compid) in seen          # and our own side of the link
+    # MAVSDK's 1 Hz and ours at HEARTBEAT_HZ (ArduCopter's GCS failsafe counts only heartbeats):
+    # once connected, no gap anywhere near FS_GCS_TIMEOUT (the last second of the capture)
+    last = [t for t in ours if t > ours[-1] - 1.0]
+    assert link.heartbeats_sent >= 6 and len(last) >= 4
+    assert max(b - a for a, b in zip(last, last[1:])) < 0.4

@@ -686,3 +686,73 @@ def test_stall_detector_ignores_slow_but_steady_winding_above_the_stall_rate():
     for k in range(1, 500):
         yaw += math.radians(6) * 0.02
         assert d.update(k * 0.02, yaw) is None or yaw < 0.2
+
+
+async def _hold_the_stream(ex, for_s: float):
+    """Our stream stops for `for_s` (the streaming task dies and comes back): the watchdog holds."""
+    ex.streamer.task.cancel()
+    await asyncio.sleep(for_s)
+    ex.streamer.start()
+
+
+async def test_a_stream_held_in_the_approach_plans_again_from_where_the_vehicle_is(tmp_path):
+    """Resuming a time-indexed trajectory after a held stream would jump the setpoint ahead by the
+    stall (the fault campaign's loop-stall-1.5s@approach put the rotors into the branch): the
+    approach holds, settles, plans again from there and perches (one retry)."""
+    m = fast_mission()
+    planner = FakePlanner(m, duration_s=6.0)
+
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        await asyncio.sleep(1.5)
+        await _hold_the_stream(ex, 0.8)
+
+    code, ex, v, lines = await fly(tmp_path, m, during=during, planner=planner)
+    assert code == ExitCode.OK
+    (abandoned,) = events(lines, "trajectory_abandoned")
+    (retry,) = events(lines, "retry")
+    assert retry["reason"].startswith("our setpoint stream was held") and 1.5 < abandoned["t_traj_s"] < 3.0
+    plans = events(lines, "plan")
+    assert len([p for p in plans if "solve_time_s" in p]) == 2          # planned again ...
+    assert phases(lines)[:5] == ["preflight", "takeoff", "approach", "approach", "perch"]
+    # ... from where the hold left the vehicle, not from the stale trajectory's point
+    second = [x for x in lines if x["kind"] == "phase" and x["phase"] == "approach"][1]
+    late = [x for x in events(lines, "stream_late")]
+    assert late and late[0]["attached"] is False and second["t"] > abandoned["t"]
+
+
+async def test_a_stream_held_in_the_detach_holds_the_position_never_the_perched_thrust(tmp_path):
+    """Detach flies on position targets with the claws open: a held stream there is a position
+    hold where the vehicle is (the perched thrust, below hover, dropped it to the ground)."""
+    got = {}
+
+    async def during(ex, v):
+        await until_state(ex, "detach")
+        await asyncio.sleep(0.3)
+        got["z0"] = v.state.p_m[2]
+        n0 = len(v.sent)
+        await _hold_the_stream(ex, 0.8)
+        got["holds"] = [sp for _, sp in v.sent[n0:]]
+        got["z1"] = v.state.p_m[2]
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.OK and phases(lines) == NOMINAL
+    assert got["holds"] and all(not isinstance(sp, RateThrustTarget) for sp in got["holds"])
+    assert abs(got["z1"] - got["z0"]) < 0.15            # held there (the descent is 0.3 m/s)
+    (late,) = events(lines, "stream_late")
+    assert late["attached"] is True                      # still counted as attached, held in position
+
+
+async def test_a_stream_held_while_perched_keeps_the_perched_thrust(tmp_path):
+    got = {}
+
+    async def during(ex, v):
+        await until_state(ex, "dwell")
+        await asyncio.sleep(0.1)
+        n0 = len(v.sent)
+        await _hold_the_stream(ex, 0.6)
+        got["holds"] = [sp for _, sp in v.sent[n0:]]
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    assert code == ExitCode.OK and phases(lines) == NOMINAL
+    assert got["holds"] and all(isinstance(sp, RateThrustTarget) for sp in got["holds"])

@@ -68,6 +68,16 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
 }
 REQUIRED_STREAMS = ("position_velocity_ned", "attitude_quaternion")
 
+# Our own HEARTBEATs besides MAVSDK's 1 Hz ones. ArduCopter's GCS failsafe counts only HEARTBEATs
+# (and RC overrides) from MAV_GCS_SYSID - GCS_Common.cpp handle_heartbeat -> sysid_mygcs_seen; our
+# 100 Hz setpoints do not count. At 1 Hz and FS_GCS_TIMEOUT 2 s, two lost in a row (9 % of them at
+# 30 % packet loss) landed a vehicle whose link still carried nearly every setpoint (the fault
+# campaign's loss-30pct: "perched, disarmed" by the failsafe's LAND). Sent from the event loop, so
+# a dead application stops them; MAVSDK's own go on from its thread while the loop is frozen.
+HEARTBEAT_HZ = 4.0
+GCS_HEARTBEAT = {"type": 6, "autopilot": 8, "base_mode": 0, "custom_mode": 0, "system_status": 4,
+                 "mavlink_version": 3}      # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE
+
 _mavsdk_log = logging.getLogger("mavsdk")
 _MAVSDK_LOG_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
                       LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
@@ -150,6 +160,7 @@ class MavsdkLink:
         self._t_connect_s = clock()
         self.stream_request_failures: dict[str, str] = {}
         self.reconnects = 0
+        self.heartbeats_sent = 0
         self.tlog_stats: tlog.RecorderStats | None = None   # packets recorded (live while recording)
 
         # send() cost and dispatch (see send_timing.py).
@@ -230,6 +241,7 @@ class MavsdkLink:
                                       wire.set_mode_fields(self.target_sysid, "BRAKE"))
         self.telemetry.subscribe(self._telemetry_plugin, self._direct)
         self._tasks.append(self._loop.create_task(self._watch_connection(), name="mavsdk-connection"))
+        self._tasks.append(self._loop.create_task(self._send_heartbeats(), name="mavsdk-heartbeats"))
         await self._request_streams()
         # Mode and armed state come from heartbeats (1 Hz): know them before anyone asks.
         await self._wait_for(lambda: self.modes.known, 3.0,
@@ -296,6 +308,18 @@ class MavsdkLink:
             raise
         except Exception as exc:  # never let a watcher die silently
             _log.exception("connection watcher failed: %s", exc)
+
+    async def _send_heartbeats(self) -> None:
+        """HEARTBEAT_HZ heartbeats from our sysid while connected (see HEARTBEAT_HZ)."""
+        message = _message("HEARTBEAT", 0, GCS_HEARTBEAT)
+        period_s = 1.0 / HEARTBEAT_HZ
+        while True:
+            await asyncio.sleep(period_s)
+            try:
+                self._send_message(message)
+                self.heartbeats_sent += 1
+            except VehicleError as exc:     # closing, or the link refuses: MAVSDK's own go on
+                _log.debug("heartbeat: %s", exc)
 
     async def close(self) -> None:
         """Unsubscribe and destroy MAVSDK (its heartbeats stop: a configured GCS failsafe then acts
