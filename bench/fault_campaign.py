@@ -361,6 +361,11 @@ def wind_for(seed: int) -> tuple[str, dict]:
                                                     "gust_std_m_s": round(std, 3)}
 
 
+def _sim_vehicle_cmd(mission: Path, port: int, truth_port: int, seed: int, events_path: Path) -> list[str]:
+    return [_exe("sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}", "--truth-port", str(truth_port),
+            "--ekf-ready-s", "2", "--seed", str(seed), "--events-log", str(events_path)]
+
+
 def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
     """One seeded dry run with its fault; returns the run's record (also written to run.json)."""
     fd = FAULTS[run.fault]
@@ -391,8 +396,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         if run.vehicle == "sim":
             port = free_udp_port()
             url = f"udpin://127.0.0.1:{port}"
-            vcmd = [_exe("sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}", "--truth-port", str(truth_port),
-                    "--ekf-ready-s", "2", "--seed", str(run.seed), "--events-log", str(events_path)]
+            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path)
             venv = None
         else:
             instance = cfg.instance_base + run.slot
@@ -404,17 +408,28 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
             venv = {**os.environ, "PYTHON": sys.executable, "SPARO_SITL_RUN_DIR": str(run.dir / "sitl")}
             watch = MavWatch(gcs_port)
             watch.start()
-        vlog = open(run.dir / "vehicle.log", "wb")
-        vehicle = subprocess.Popen(vcmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, env=venv)
-        truth = TruthClient(truth_port, timeout_s=0.3, retries=2)
-        up_deadline = time.monotonic() + (20.0 if run.vehicle == "sim" else 60.0)
-        while True:
-            try:
-                truth.ping()
+        for attempt in range(3):
+            vlog = open(run.dir / "vehicle.log", "wb")
+            vehicle = subprocess.Popen(vcmd, stdout=vlog, stderr=subprocess.STDOUT, start_new_session=True, env=venv)
+            truth = TruthClient(truth_port, timeout_s=0.3, retries=2)
+            up_deadline = time.monotonic() + (20.0 if run.vehicle == "sim" else 60.0)
+            while True:
+                try:
+                    truth.ping()
+                    break
+                except TruthError:
+                    if vehicle.poll() is not None or time.monotonic() > up_deadline:
+                        break
+            if vehicle.poll() is None:
                 break
-            except TruthError:
-                if vehicle.poll() is not None or time.monotonic() > up_deadline:
-                    raise RuntimeError("the simulated vehicle did not come up (see vehicle.log)")
+            vlog.close()
+            # a port probed free was taken before the vehicle bound it (parallel runs): new ports
+            if run.vehicle != "sim" or b"Address already in use" not in (run.dir / "vehicle.log").read_bytes() \
+                    or attempt == 2:
+                raise RuntimeError("the simulated vehicle did not come up (see vehicle.log)")
+            port, truth_port = free_udp_port(), free_udp_port()
+            url = f"udpin://127.0.0.1:{port}"
+            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path)
         # ------------------------------------------------------------ the application
         # PYTHONFAULTHANDLER: a process that does not exit gets SIGABRT first, which prints every
         # thread's stack to mission.out (then SIGKILL)

@@ -2,7 +2,7 @@
 
 A late setpoint or a stalled event loop is not a mission failure while the vehicle is fine. What
 ArduCopter does without us (ModeGuided, measured on 4.8): a position target is held forever;
-velocity, acceleration and attitude/thrust targets are followed for GUID_TIMEOUT (we set 1 s),
+velocity, acceleration and attitude/thrust targets are followed for GUID_TIMEOUT (we set 0.3 s),
 then it stops and holds (level, climb rate 0). Our own heartbeats come from MAVSDK's thread, so a
 stalled loop does not trip the GCS failsafe. Hence three levels, by the age of the newest
 setpoint the streamer sent:
@@ -42,7 +42,7 @@ from sparo_mission.types import Setpoint
 _log = logging.getLogger(__name__)
 
 HOLD_PERIOD_S = 0.1            # keep-alive hold setpoints while the stream is late
-DEFAULT_STALL_LIMIT_S = 1.5    # GUID_TIMEOUT (1 s) < this < FS_GCS_TIMEOUT (2 s)
+DEFAULT_STALL_LIMIT_S = 1.5    # GUID_TIMEOUT (0.3 s) < this < FS_GCS_TIMEOUT (2 s)
 
 
 class Watchdog:

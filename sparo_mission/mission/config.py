@@ -132,7 +132,7 @@ class ReleaseSettings:
 class SafetySettings:
     setpoint_timeout_s: float = 0.2           # watchdog: newest setpoint older than this -> we hold
     # ... and older than this -> abort (free flight: BRAKE first; attached: keep the perched hold):
-    # past ArduCopter's GUID_TIMEOUT (1 s), before its GCS failsafe (FS_GCS_TIMEOUT 2 s)
+    # past ArduCopter's GUID_TIMEOUT (0.3 s), before its GCS failsafe (FS_GCS_TIMEOUT 2 s)
     stream_stall_limit_s: float = 1.5
     # Telemetry gone this long is a short link loss: keep flying the phase and resume when it is
     # back (what GUIDED does meanwhile: the last target); longer: abort, the autopilot's GCS

@@ -52,6 +52,8 @@ CONTACT_STOP_S = 0.08             # ... over this long (>= 4 telemetry samples a
 PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss
 CONFIRM_DROP_M = 0.10             # a held vehicle sags a few cm (compliant claws, swing); a free one falls
 SURFACE_M = 0.015                 # tip this close to the surface counts as touching it (report)
+FRESH_S = 0.1                     # telemetry older than this (5 samples at 50 Hz) decides nothing:
+                                  # a final ascent started on a stale tip flies blind into the target
 
 
 def _across(target, v: Vec3) -> float:
@@ -133,7 +135,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         if surface is None and norm(err) < r + SURFACE_M:
             surface = _record(st, err, t_traj)
 
-        if ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
+        fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > FRESH_S)
+        if fresh and ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
             if _across(target, err) <= CAPTURE_M:
                 ascent_since = now
                 ctx.stream(final_ascent_source(traj, t_traj, yaw_final, ascent_thrust))
@@ -144,7 +147,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         # a climb is commanded: the position push after T itself ends in a stop.
         climbing = ascent_since is not None or (
             t_traj < traj.duration_s and traj.sample(t_traj).v_m_s[2] > 2 * CONTACT_STOP_M_S)
-        mean_v_up = stop.update(now, st.v_m_s[2]) if near and climbing else stop.reset()
+        mean_v_up = stop.update(now, st.v_m_s[2]) if fresh and near and climbing else stop.reset()
         if mean_v_up is not None and mean_v_up < CONTACT_STOP_M_S:
             break
 

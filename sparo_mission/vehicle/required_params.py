@@ -107,10 +107,10 @@ def table(gcs_sysid: int = 1) -> list[RequiredParam]:
                       "bit 3 (8): SET_ATTITUDE_TARGET thrust is normalised thrust, not a climb-rate "
                       "demand; perch confirm, dwell and yaw-open send thrust",
                       ok=_bits_set(8), expect="bit 3 (8) set"),
-        RequiredParam("GUID_TIMEOUT", None, 1.0,
+        RequiredParam("GUID_TIMEOUT", None, 0.3,
                       "seconds after the last velocity/accel/rate setpoint before Guided stops "
-                      "following it: short, so a dead companion does not leave the vehicle yawing "
-                      "or sliding for the 3 s default",
+                      "following it; until then it moves the position target on with the last "
+                      "velocity (0.8 m/s under a branch for 1 s: 0.8 m past it). Above our 0.2 s hold",
                       ok=_between(0.1, 1.0), expect="0.1 .. 1.0 s"),
         # -- the companion is the GCS for the failsafe ----------------------------------------
         RequiredParam("FS_GCS_ENABLE", None, 5,

@@ -756,3 +756,23 @@ async def test_a_stream_held_while_perched_keeps_the_perched_thrust(tmp_path):
     code, ex, v, lines = await fly(tmp_path, during=during)
     assert code == ExitCode.OK and phases(lines) == NOMINAL
     assert got["holds"] and all(isinstance(sp, RateThrustTarget) for sp in got["holds"])
+
+
+async def test_no_final_ascent_and_no_contact_on_stale_telemetry(tmp_path):
+    """A final ascent started on a stale tip flies blind into the target (the fault campaign's
+    cut-3s@perch): while telemetry is stale the perch decides nothing; back, it perches."""
+    async def during(ex, v):
+        await until_state(ex, "perch")
+        v.link_ok = False
+        await asyncio.sleep(1.0)
+        v.link_ok = True
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    decided = [x for x in events(lines) if x["event"] in ("final_ascent", "contact")]
+    assert decided, "the perch never went on after the link came back"
+    stale = [x for x in events(lines, "link_stale")]
+    resumed = [x for x in events(lines, "link_resumed")]
+    assert stale and resumed and 0.9 < resumed[0]["outage_s"] < 1.2
+    # nothing decided while stale (link_stale is logged 0.5 s into the outage)
+    assert all(x["t"] < stale[0]["t"] - 0.5 or x["t"] >= resumed[0]["t"] - 0.05 for x in decided), decided
+    assert code == ExitCode.OK and phases(lines) == NOMINAL
