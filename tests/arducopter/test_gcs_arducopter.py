@@ -6,29 +6,15 @@ from __future__ import annotations
 
 import asyncio
 import json
-from pathlib import Path
 
 from helpers.gcs_client import GcsProcess
+from helpers.system import wait_phase
 
 from sparo_mission import simulated_vehicle
 from sparo_mission.mission import default_mission_path, load
 from sparo_sim.truth import free_udp_port
 
 INSTANCE = 3   # not the default 0: other SITL runs on the machine keep theirs
-
-
-async def _wait_phase(path: Path, phase: str, timeout_s: float) -> None:
-    for _ in range(int(timeout_s / 0.05)):
-        if path.exists():
-            for line in path.read_text().splitlines():
-                try:
-                    x = json.loads(line)
-                except ValueError:
-                    continue
-                if x.get("kind") == "phase" and x.get("phase") == phase:
-                    return
-        await asyncio.sleep(0.05)
-    raise TimeoutError(phase)
 
 
 async def test_a_gcs_on_serial1_switching_to_loiter_is_a_pilot_override(arducopter, tmp_path, monkeypatch):
@@ -38,7 +24,7 @@ async def test_a_gcs_on_serial1_switching_to_loiter_is_a_pilot_override(arducopt
     lines: list[str] = []
     with GcsProcess(f"127.0.0.1:{gcs_port}", timeout=300) as gcs:
         async def pilot():
-            await _wait_phase(log_dir / "flight.jsonl", "approach", 400)
+            await wait_phase(log_dir, "approach", 400)
             gcs.send("mode LOITER")
 
         side = asyncio.create_task(pilot())
