@@ -4,7 +4,7 @@ Structure and default gains follow ArduCopter (AC_PosControl, AC_AttitudeControl
 AP_MotorsMatrix), re-derived here in SI units:
 
     position --sqrt_controller P 1.0--> velocity (+ target velocity feed-forward)
-    velocity --PID 2.0/1.0/0.5 (xy), P 5.0 (z)--> acceleration (+ target acceleration feed-forward)
+    velocity --PID 2.0/1.0/0.25 (xy, 4.8), P 5.0 (z)--> acceleration (+ target acceleration feed-forward)
     xy acceleration --lean angles atan(a/g), limited to ATC_ANGLE_MAX--> roll/pitch target; yaw target
     z acceleration --PID 0.5/1.0 on (target - measured) accel [per 1000 cm/s^2]--> throttle + hover
     roll/pitch/yaw target --input shaping (input_tc 0.15 s, accel limits)--> attitude target + rate ff
@@ -208,7 +208,7 @@ class ControllerParams:
     pos_xy_p: float = 1.0                   # PSC_POSXY_P
     vel_xy_p: float = 2.0                   # PSC_VELXY_P
     vel_xy_i: float = 1.0                   # PSC_VELXY_I
-    vel_xy_d: float = 0.5                   # PSC_VELXY_D
+    vel_xy_d: float = 0.25                  # PSC_NE_VEL_D (4.8 default; PSC_VELXY_D 0.5 before)
     vel_xy_imax_m_s2: float = 10.0          # PSC_VELXY_IMAX 1000 cm/s/s
     vel_xy_filt_hz: float = 5.0             # PSC_VELXY_FLTE / FLTD
     pos_z_p: float = 1.0                    # PSC_POSZ_P

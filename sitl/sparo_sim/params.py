@@ -103,6 +103,7 @@ class ParamTable:
         self.names = names
         self._defs = PARAM_DEFS
         self._values = {d.key: float(d.default) for d in PARAM_DEFS}
+        self.version = 0          # bumped by every set(): readers of derived tuning refresh on it
         if names == NAMES_LEGACY:
             # ARMING_CHECK=1 ("all checks") is the legacy spelling of ARMING_SKIPCHK=0.
             self._values["ARMING_SKIPCHK"] = 1.0
@@ -116,6 +117,7 @@ class ParamTable:
         if key not in self._values:
             raise KeyError(key)
         self._values[key] = float(value)
+        self.version += 1
 
     def arming_checks_enabled(self) -> bool:
         if self.names == NAMES_LEGACY:

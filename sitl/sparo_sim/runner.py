@@ -46,13 +46,17 @@ class SimConfig:
     estimate_error_m: float = 0.0
 
 
-def controller_params(params: ParamTable):
-    """The controller's tuning from the vehicle parameters it shares with ArduCopter."""
+def controller_params(params: ParamTable, base=None):
+    """The controller's tuning from the vehicle parameters it shares with ArduCopter (on `base`'s
+    other fields, default ArduCopter 4.8's)."""
+    from dataclasses import replace
+
     from sparo_sim.controller import ControllerParams
 
-    return ControllerParams(thrust_hover=params["MOT_THST_HOVER"], angle_max_deg=params["ATC_ANGLE_MAX"],
-                            speed_max_xy_m_s=params["WP_SPD"], speed_max_up_m_s=params["WP_SPD_UP"],
-                            speed_max_down_m_s=params["WP_SPD_DN"], accel_max_xy_m_s2=params["WP_ACC"])
+    return replace(base if base is not None else ControllerParams(),
+                   thrust_hover=params["MOT_THST_HOVER"], angle_max_deg=params["ATC_ANGLE_MAX"],
+                   speed_max_xy_m_s=params["WP_SPD"], speed_max_up_m_s=params["WP_SPD_UP"],
+                   speed_max_down_m_s=params["WP_SPD_DN"], accel_max_xy_m_s2=params["WP_ACC"])
 
 
 def wind_params(fault: tuple[float, float, float, float, float]):
@@ -95,6 +99,7 @@ class Simulator:
         params = ParamTable(config.param_names)
         params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
         self.controller = controller if controller is not None else CopterController(controller_params(params))
+        self._params_version = params.version
         self.link = None
         if config.mavlink is not None:
             direction, address = config.mavlink
@@ -128,6 +133,11 @@ class Simulator:
             self._wind_fault = self.faults.wind
             ph.set_wind(self._base_wind if self._wind_fault is None else wind_params(self._wind_fault))
         ap.handle_io(state, ph.battery)
+        if ap.params.version != self._params_version:
+            # ArduCopter reads its parameters live: a PARAM_SET (e.g. --configure-params raising
+            # ATC_ANGLE_MAX or WP_ACC) changes the controller's limits from the next loop on
+            self._params_version = ap.params.version
+            self.controller.params = controller_params(ap.params, self.controller.params)
         target = ap.run(self.dt_s)
         if target is None:
             self.motor_fractions = (0.0,) * len(ph.frame.motors)

@@ -304,3 +304,18 @@ def test_home_and_local_origin_are_where_the_vehicle_rests_at_boot(mission_path)
     old.run_for(1.0)  # --ground-origin: the frame before, the ground at z = 0
     assert old.physics.world.ground_z_ned_m == 0.0
     assert old.physics.state.pos_ned_m[2] == pytest.approx(-rest_height_m(old.physics.frame), abs=0.003)
+
+
+def test_parameters_set_in_flight_reach_the_controller_at_once(mission_path):
+    """ArduCopter reads its parameters live: `--configure-params` raising ATC_ANGLE_MAX and WP_ACC
+    after boot changes the controller's lean and correction limits from the next loop on (the
+    controller kept the boot values before)."""
+    sim = make_sim(mission_path)
+    sim.run_for(0.05)
+    assert sim.controller.params.angle_max_deg == pytest.approx(sim.autopilot.params["ATC_ANGLE_MAX"])
+    sim.autopilot.params.set("ATC_ANGLE_MAX", 40.0)
+    sim.autopilot.params.set("WP_ACC", 5.0)
+    sim.run_for(0.01)
+    assert sim.controller.params.angle_max_deg == 40.0 and sim.controller.params.accel_max_xy_m_s2 == 5.0
+    # the 4.8 tuning the real binary reports (PSC_NE_VEL_D 0.25) is kept
+    assert sim.controller.params.vel_xy_d == 0.25
