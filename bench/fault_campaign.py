@@ -27,6 +27,12 @@ fault:
 | wind | truth `wind:N,E,D,STD,2`: a seeded mean 0-3 m/s from a seeded direction, gusts STD = 0.3 x mean |
 | cpu-load | one `python -c 'while True: pass'` per core from then to the end of the flight (these runs go one at a time) |
 
+An operator watches every run: a vehicle in the perched wait (the mission cannot go on while it
+hangs from the target) is answered 5 s later with `sparo-mission release` (open, detach, land), and a
+second wait (the claws would not open) with `sparo-mission abort` (the mission ends there, the
+vehicle hanging). A pilot who took over lands 5 s later if the vehicle still flies in LOITER, whether
+or not the application still runs.
+
 After the application has ended the vehicle is watched on (the emulated one at max speed through the
 truth channel's `pace`) until it is landed and disarmed, has hung perched for 30 s of simulated time,
 or 120 s have passed. Two checks per run:
@@ -75,6 +81,7 @@ NOMINAL_S = {"takeoff": 6.3, "approach": 3.0, "perch": 2.5, "dwell": 5.0, "yaw_o
              "detach": 3.5, "land": 4.5}
 DELAY_FRACTION = (0.1, 0.7)
 PILOT_LANDS_AFTER_S = 5.0
+OPERATOR_ANSWERS_AFTER_S = 5.0   # the perched wait: the operator releases (a second wait: aborts)
 MISSION_TIMEOUT_S = 300.0     # wall: a mission still running then is killed (and reported as hung)
 OBSERVE_MAX_S = 120.0         # simulated s after the application's end
 OBSERVE_PERCHED_S = 30.0      # a perched vehicle is watched this long after the end
@@ -361,6 +368,22 @@ def wind_for(seed: int) -> tuple[str, dict]:
                                                     "gust_std_m_s": round(std, 3)}
 
 
+def pilot_lands(truth, watch, injected: dict) -> None:
+    """The pilot who switched to LOITER lands (LAND) if the vehicle is still flying in LOITER."""
+    if watch is not None:
+        if watch.mode == "LOITER" and watch.armed:
+            watch.set_mode(9)
+            injected["pilot_landed"] = True
+        return
+    try:
+        st = truth.state()
+    except Exception:  # noqa: BLE001 - the vehicle is gone: nothing to land
+        return
+    if st and st.get("mode") == "LOITER" and st.get("armed"):
+        truth.inject("mode:LAND")
+        injected["pilot_landed"] = True
+
+
 def _sim_vehicle_cmd(mission: Path, port: int, truth_port: int, seed: int, events_path: Path) -> list[str]:
     return [_exe("sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}", "--truth-port", str(truth_port),
             "--ekf-ready-s", "2", "--seed", str(seed), "--events-log", str(events_path)]
@@ -447,6 +470,8 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         inject_at = None            # wall time
         injected = None
         pilot_land_at = None
+        operator_at = None          # the perched wait began: the operator answers then
+        answers: list[dict] = []
         killed_at_t = None
         deadline = time.monotonic() + MISSION_TIMEOUT_S
         hung = False
@@ -464,6 +489,17 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                         inject_at = t0 + r["t"] + delay_s
                 elif r.get("kind") == "result":
                     result_seen_at = now
+                elif r.get("kind") == "event" and r.get("event") == "stay_perched":
+                    operator_at = now + OPERATOR_ANSWERS_AFTER_S
+            if operator_at is not None and now >= operator_at:
+                # an operator who watches the perched wait: `release` (open, detach, land); if it
+                # comes back (the claws would not open), `abort` (end there, the vehicle hanging)
+                operator_at = None
+                command = "release" if not answers else "abort"
+                p = subprocess.run([_exe("sparo-mission"), command], env=env, capture_output=True, text=True,
+                                   timeout=30)
+                answers.append({"t": round(now - t0, 3) if t0 else None, "command": command,
+                                "reply": (p.stdout + p.stderr).strip()[-200:]})
             if inject_at is not None and injected is None and now >= inject_at:
                 t_inj = now - t0
                 injected = {"t": round(t_inj, 3), "late_s": round(now - inject_at, 3)}
@@ -497,14 +533,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                     injected["spec"] = f"{n} busy loops"
             if pilot_land_at is not None and now >= pilot_land_at:
                 pilot_land_at = None
-                st = truth_state() if watch is None else None
-                if watch is not None:
-                    if watch.mode == "LOITER" and watch.armed:
-                        watch.set_mode(9)
-                        injected["pilot_landed"] = True
-                elif st and st.get("mode") == "LOITER" and st.get("armed"):
-                    truth.inject("mode:LAND")
-                    injected["pilot_landed"] = True
+                pilot_lands(truth, watch, injected)
             if now > deadline:
                 hung = True
                 _stop(mission_proc, signal.SIGINT, 20.0, group=True)
@@ -518,6 +547,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
             if r.get("kind") == "phase":
                 phases.append((r["t"], r["phase"]))
         rec["hung"] = hung
+        rec["operator"] = answers
         rec["phases"] = [p for _, p in phases]
         if injected is not None:
             before = [p for t, p in phases if t <= injected["t"]]
@@ -534,6 +564,10 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         final = st_end
         perched_since = None
         while True:
+            if pilot_land_at is not None and time.monotonic() >= pilot_land_at:
+                # the pilot who took over lands 5 s later, whether or not the application still runs
+                pilot_land_at = None
+                pilot_lands(truth, watch, injected)
             st = truth_state()
             if st is None:
                 break
