@@ -95,3 +95,20 @@ def test_one_cell_for_real(tmp_path):
     assert run["exit_code"] == 4 and run["injected"]["in_phase"] == "takeoff"
     assert run["end_state"] == "landed, disarmed" and run["safe"] and run["log"]["ok"]
     assert "| operator-abort (sparo-mission abort) | 1/1 |" in (tmp_path / "fault_campaign.md").read_text()
+
+
+def test_the_pilot_lands_only_a_vehicle_still_flying_in_loiter():
+    class Truth:
+        def __init__(self, mode, armed):
+            self.st, self.sent = {"mode": mode, "armed": armed}, []
+
+        def state(self):
+            return self.st
+
+        def inject(self, spec):
+            self.sent.append(spec)
+
+    for mode, armed, lands in (("LOITER", True, True), ("LOITER", False, False), ("LAND", True, False)):
+        truth, injected = Truth(mode, armed), {}
+        fc.pilot_lands(truth, None, injected)
+        assert (truth.sent == ["mode:LAND"]) is lands and injected.get("pilot_landed", False) is lands
