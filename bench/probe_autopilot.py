@@ -1,7 +1,7 @@
 """Measure what an autopilot does on its own, the same way on both: our emulated ArduCopter
 (sparo-sim) and ArduCopter 4.8's own flight code over the same physics (JSON backend).
 
-    python bench/probe_autopilot.py [--arducopter BINARY] [--out bench/results/autopilot_probe]
+    python bench/probe_autopilot.py [--arducopter BINARY] [--vehicles sim arducopter] [--out bench/results/autopilot_probe]
 
 A raw pymavlink client (sysid 1: the companion, the sysid the GCS failsafe watches) arms in
 GUIDED, takes off to 2 m and then, one at a time:
@@ -296,14 +296,18 @@ def main(argv=None) -> int:
     ap.add_argument("--vehicles", nargs="+", default=["sim", "arducopter"])
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "autopilot_probe"))
     args = ap.parse_args(argv)
-    results = {}
+    out = Path(args.out)
+    # a vehicle not probed this time keeps its earlier figures (e.g. re-probe only the emulator)
+    try:
+        results = json.loads(out.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        results = {}
     for v in args.vehicles:
         if v == "arducopter" and not args.arducopter:
             continue
         print(f"probing {v} ...", flush=True)
         results[v] = probe(v, args.arducopter)
         print(json.dumps(results[v], indent=1), flush=True)
-    out = Path(args.out)
     out.with_suffix(".json").write_text(json.dumps(results, indent=1) + "\n")
     out.with_suffix(".md").write_text(markdown(results))
     print(markdown(results))

@@ -47,6 +47,7 @@ MONITOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.1       # the observer (live view) gets a snapshot this often
 TELEMETRY_POLL_S = 0.01
 LINK_STALE_S = 0.5          # telemetry (>= 4 Hz of several streams) this old: the link is gone
+AUTOPILOT_FAILSAFE_MODES = ("LAND", "RTL", "SMART_RTL", "BRAKE")   # where ArduCopter's failsafes switch to
 LINK_BACK_ATTRIBUTION_S = 1.0   # a mode change first seen this soon after the link is back came during the loss
 BATTERY_LOW_FOR_S = 2.0
 
@@ -579,7 +580,14 @@ class Executor:
             # most likely the autopilot's own GCS failsafe; nobody on our link commanded it.
             during_outage = (self._link_stale_since is not None
                              or self.clock() - self._link_resumed_at_s <= LINK_BACK_ATTRIBUTION_S)
-            cause = "during a link loss: the autopilot's failsafe or the pilot" if during_outage else "pilot"
+            battery_low = not math.isnan(st.battery_pct) and st.battery_pct < self.mission.safety.min_battery_pct
+            if during_outage:
+                cause = "during a link loss: the autopilot's failsafe or the pilot"
+            elif battery_low and st.mode in AUTOPILOT_FAILSAFE_MODES:
+                # ArduCopter's battery failsafe (BATT_FS_LOW_ACT) lands with the link up
+                cause = "with the battery low: the autopilot's battery failsafe or the pilot"
+            else:
+                cause = "pilot"
             self.event("pilot_override", mode=st.mode, state=self.model.state, cause=cause)
             self._post_once("override", Trigger.OVERRIDE, mode=st.mode, cause=cause)
 

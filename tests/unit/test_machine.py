@@ -776,3 +776,17 @@ async def test_no_final_ascent_and_no_contact_on_stale_telemetry(tmp_path):
     # nothing decided while stale (link_stale is logged 0.5 s into the outage)
     assert all(x["t"] < stale[0]["t"] - 0.5 or x["t"] >= resumed[0]["t"] - 0.05 for x in decided), decided
     assert code == ExitCode.OK and phases(lines) == NOMINAL
+
+
+async def test_a_land_with_the_battery_low_is_attributed_to_the_battery_failsafe(tmp_path):
+    """ArduCopter's battery failsafe (BATT_FS_LOW_ACT = LAND) switches mode with the link up: the
+    log says so instead of blaming a pilot (the fault campaign's low-battery cells)."""
+    async def during(ex, v):
+        await until_state(ex, "approach")
+        v.battery_pct = 10.0
+        v.mode = "LAND"
+
+    code, ex, v, lines = await fly(tmp_path, during=during)
+    (override,) = events(lines, "pilot_override")
+    assert code == ExitCode.ABORTED and override["cause"].startswith("with the battery low")
+    assert lines[-1]["reason"] == "mode LAND with the battery low: the autopilot's battery failsafe or the pilot"

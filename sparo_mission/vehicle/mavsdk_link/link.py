@@ -260,9 +260,18 @@ class MavsdkLink:
 
         handle = self._mavsdk.first_autopilot_async(timeout_s, on_result)
         try:
-            return await future
+            raw_system = await future
         finally:
             self._mavsdk.cancel_first_autopilot(handle)
+        if raw_system is None:
+            # Once in the fault campaign's 120 runs the wait ran out although the autopilot's
+            # heartbeats had been arriving for 30 s (the capture holds them): look among the
+            # systems MAVSDK did discover before calling the vehicle absent.
+            found = [s for s in self._mavsdk.get_systems() if s.has_autopilot()]
+            if found:
+                self._status("MAVSDK's wait for the autopilot ran out, but it had discovered it: using it")
+                raw_system = found[0]
+        return raw_system
 
     async def _request_streams(self) -> None:
         """SET_MESSAGE_INTERVAL for every stream: ArduCopter sends nothing until asked."""
