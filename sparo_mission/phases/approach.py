@@ -13,7 +13,6 @@ where it is, settles, and plans again (a retry).
 """
 from __future__ import annotations
 
-
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, Source, hold_position, norm, now_s, returns, wait_for, wrap_pi,
 )

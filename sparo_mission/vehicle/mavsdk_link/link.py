@@ -231,8 +231,9 @@ class MavsdkLink:
         self._t_connect_s = self._clock()
         self._status(f"autopilot found: sysid {self.target_sysid}")
 
-        # Plugins. Telemetry and MavlinkDirect are the synchronous ones (callbacks keep only the
-        # newest value; send() must not wait for the executor); the rest are the asyncio ones.
+        # Plugins: MAVSDK's synchronous ones. Telemetry and MavlinkDirect call back with the newest
+        # value (send() never waits for an executor); Action and Param block, on the link's call
+        # pool (self._blocking), which close() joins before destroying MAVSDK.
         self._telemetry_plugin = Telemetry(raw_system)
         self._direct = MavlinkDirect(raw_system)
         self._action = Action(raw_system)
