@@ -254,11 +254,9 @@ def probe(vehicle: str, arducopter: str | None) -> dict:
             out["error"] = f"{type(exc).__name__}: {exc}"
         finally:
             p.close()
-            proc.send_signal(2)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            from sparo_mission.simulated_vehicle import stop_process
+
+            stop_process(proc, 20.0)     # SIGINT, SIGTERM, SIGKILL: nothing left holding the ports
         return out
 
 

@@ -210,10 +210,19 @@ def _last_line(path: Path) -> str:
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+    """SIGINT (the simulator, or the SITL script's cleanup trap, stops what it started), then
+    SIGTERM, each waited for up to `timeout_s`, then SIGKILL. SIGTERM matters: a process started
+    with SIGINT ignored (from a background shell job, nohup) inherits that, the script never sees
+    the SIGINT, and a SIGKILL of the script leaves ArduPilot and the backend running in their
+    own sessions, holding the instance's ports for the next dry run."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
         try:
             proc.wait(timeout_s)
+            return
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            pass
+    proc.kill()
+    proc.wait()

@@ -308,3 +308,22 @@ async def test_a_broken_status_observer_never_takes_the_flight_down(tmp_path):
     assert [c[1] for c in obs.calls if c[0] == "phase"] == NOMINAL
     assert all(isinstance(c[2], float) for c in obs.calls)                     # stamped with mission time
     assert "preflight_check" not in [c[1] for c in obs.calls]
+
+
+@pytest.mark.realtime
+def test_stopping_a_vehicle_that_ignores_sigint_falls_back_to_sigterm():
+    """A dry run started with SIGINT ignored (a background shell job, nohup) passes that on: the
+    SITL script never saw our SIGINT, was SIGKILLed, and ArduPilot and its backend (in their own
+    sessions) kept the instance's ports, so every later ArduCopter dry run exited 3."""
+    import subprocess
+    import time
+
+    from sparo_mission.simulated_vehicle import stop_process
+
+    script = "trap '' INT; trap 'exit 143' TERM; while true; do sleep 0.05; done"
+    proc = subprocess.Popen(["bash", "-c", script])
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    stop_process(proc, 0.5)
+    assert proc.returncode == 143                      # the script's own TERM trap ran (its cleanup)
+    assert 0.5 <= time.monotonic() - t0 < 2.0          # after the SIGINT's wait, before any SIGKILL
