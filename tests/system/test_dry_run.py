@@ -205,8 +205,8 @@ async def test_sigint_aborts_a_dry_run_from_the_command_line(tmp_path):
     ab = next(x for x in log if x["kind"] == "event" and x["event"] == "abort_requested")
     assert ab["reason"] == "operator (SIGINT)" and ab["interrupted"] in ("approach", "perch")
     assert log[-1]["outcome"] == "aborted"
-    tel = [x for x in log if x["kind"] == "telemetry"]
-    assert not tel[-1]["armed"]
+    # landed and disarmed by the autopilot (the last telemetry sample may predate the disarm)
+    assert any(x["kind"] == "event" and x["event"] == "auto_disarmed" for x in log)
 
 
 @pytest.mark.slow
@@ -277,8 +277,12 @@ async def test_killed_streaming_task_is_caught_by_the_watchdog(tmp_path):
     from sparo_mission import flight as flight_mod
     orig = flight_mod.run_mission
 
-    async def run_with_hook(*a, **kw):
-        return await orig(*a, on_executor=lambda ex: holder.setdefault("ex", ex), **kw)
+    async def run_with_hook(*a, on_executor=None, **kw):
+        def hook(ex):                     # ours, and the helper's own (it answers the perched wait)
+            holder.setdefault("ex", ex)
+            if on_executor is not None:
+                on_executor(ex)
+        return await orig(*a, on_executor=hook, **kw)
 
     flight_mod.run_mission = run_with_hook
     try:
@@ -286,10 +290,13 @@ async def test_killed_streaming_task_is_caught_by_the_watchdog(tmp_path):
     finally:
         flight_mod.run_mission = orig
     assert f.code == 5 and "watchdog" in f.result["reason"]
-    assert f.events("watchdog")
+    (late,), (fired,) = f.events("stream_late"), f.events("watchdog")
+    # held from 0.2 s (the approach drops its stale trajectory meanwhile), BRAKE at the 1.5 s limit:
+    # the vehicle is at rest by then, so BRAKE lasts until LAND is commanded (milliseconds)
+    assert fired["reaction"] == "BRAKE" and 1.45 < fired["setpoint_age_s"] < 1.7 and late["t"] < fired["t"]
+    assert f.events("trajectory_abandoned")
     modes = [s["mode"] for s in f.truth]
-    assert "BRAKE" in modes and modes.index("BRAKE") < len(modes) - 1
-    assert not f.truth[-1]["armed"]
+    assert "LAND" in modes and not f.truth[-1]["armed"]
 
 
 @pytest.mark.slow
