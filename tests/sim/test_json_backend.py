@@ -43,16 +43,6 @@ MISSION = {
     "start_m": [0.0, 0.0, 1.5],
     "targets": [{"name": "branch-1", "anchor_m": [-3.0, -3.0, 2.5], "diameter_m": 0.04}],
 }
-MISSION_YAML = """\
-name: json-backend-test
-vehicle:
-  mass_kg: 2.3
-start_m: [0.0, 0.0, 1.5]
-targets:
-  - name: branch-1
-    anchor_m: [-3.0, -3.0, 2.5]
-    diameter_m: 0.04
-"""
 
 # SIM_JSON.h keytable (ArduCopter 4.8): (section, key). parse_sensors() does strstr(json, section),
 # skips len(section)+1, then strstr(p, key), then skips len(key)+2 (the `":`) to the value.
@@ -643,9 +633,8 @@ def _free_instance() -> int:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_process_answers_and_exits_cleanly_on_signal(tmp_path, sig):
-    mission = tmp_path / "mission.yaml"
-    mission.write_text(MISSION_YAML)
+def test_process_answers_and_exits_cleanly_on_signal(tmp_path, mission_path, sig):
+    mission = mission_path                 # the sim tests' mission file (conftest.py)
     n = _free_instance()
     proc = subprocess.Popen([sys.executable, "-m", "sparo_sim.json_backend", str(mission), "--instance", str(n)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -707,7 +696,7 @@ with open(out + ".done", "w") as fh:
 """
 
 
-def test_run_script_starts_backend_then_arducopter_and_stops_arducopter_first(tmp_path):
+def test_run_script_starts_backend_then_arducopter_and_stops_arducopter_first(tmp_path, mission_path):
     """sitl/run_arducopter_json.sh with a stand-in for `arducopter` that speaks the JSON protocol."""
     tree = tmp_path / "ardupilot"
     bindir = tree / "build" / "sitl" / "bin"
@@ -719,8 +708,7 @@ def test_run_script_starts_backend_then_arducopter_and_stops_arducopter_first(tm
     fake = bindir / "arducopter"
     fake.write_text(f"#!{sys.executable}\n" + FAKE_ARDUCOPTER)
     fake.chmod(0o755)
-    mission = tmp_path / "mission.yaml"
-    mission.write_text(MISSION_YAML)
+    mission = mission_path                 # the sim tests' mission file (conftest.py)
     out = tmp_path / "fake"
     n = _free_instance()
     env = dict(os.environ, PYTHON=sys.executable, SPARO_SITL_RUN_DIR=str(tmp_path / "run"), FAKE_AP_OUT=str(out))
@@ -775,14 +763,13 @@ def test_a_busy_instance_fails_to_start_with_one_line(tmp_path, capsys):
                     reason="needs a real ArduCopter SITL binary: set ARDUCOPTER=/path/to/arducopter "
                            "(and ARDUPILOT_DIR to its source tree for copter.parm, unless the binary "
                            "is in ARDUPILOT_DIR/build/sitl/bin)")
-def test_real_arducopter_boots_arms_takes_off_and_hovers(tmp_path):
+def test_real_arducopter_boots_arms_takes_off_and_hovers(tmp_path, mission_path):
     import sparo_sim._mavlink  # noqa: F401  (MAVLink 2 before pymavlink's mavutil loads)
     from pymavlink import mavutil
 
     binary = os.environ["ARDUCOPTER"]
     assert shutil.which(binary) or os.access(binary, os.X_OK), f"ARDUCOPTER={binary} is not executable"
-    mission = tmp_path / "mission.yaml"
-    mission.write_text(MISSION_YAML)
+    mission = mission_path                 # the sim tests' mission file (conftest.py)
     n = _free_instance()
     truth_port = free_udp_port()
     mav_port = 14540 + 10 * n
