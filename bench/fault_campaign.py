@@ -60,7 +60,6 @@ import random
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -73,6 +72,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "sitl"))
+
+from sparo_sim.truth import free_udp_port  # noqa: E402  (sitl/ is on the path from here)
 
 PHASES = ("takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land")
 # Nominal phase lengths [s] of the default mission on the emulated vehicle (a clean dry run): the
@@ -134,12 +135,6 @@ def all_cells(vehicle: str = "sim") -> list[tuple[str, str]]:
 
 def run_seed(base_seed: int, fault: str, phase: str, index: int) -> int:
     return (zlib.crc32(f"{fault}@{phase}#{index}".encode()) ^ (base_seed * 7919)) & 0x7FFFFFFF
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _exe(name: str) -> str:
