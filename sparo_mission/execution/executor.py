@@ -606,9 +606,8 @@ class Executor:
         limit_s = self.mission.safety.link_resume_s
         while True:
             await asyncio.sleep(MONITOR_PERIOD_S)
-            self._link_stale_since = stale_since
             if not self._watching and not self._pilot_has_control:
-                stale_since = None            # on the ground: preflight checks the link itself
+                stale_since = self._link_stale_since = None   # on the ground: preflight checks the link
                 continue
             st = self.port.state
             age_s = st.link_age_s
