@@ -25,6 +25,8 @@ from typing import Any, Awaitable, Callable
 
 MAX_REQUEST_BYTES = 4096
 REQUEST_TIMEOUT_S = 5.0
+ANSWER_TIMEOUT_S = 10.0     # the mission answers an abort within a transition; never wait forever
+CLOSE_TIMEOUT_S = 2.0       # closing waits for the open handlers (Python >= 3.12.1): bounded
 
 
 class ControlError(RuntimeError):
@@ -67,6 +69,7 @@ class ControlServer:
         self._on_operator = {"release": on_release, "land": on_land}
         self._dir = directory
         self._server: asyncio.AbstractServer | None = None
+        self._handlers: set[asyncio.Task] = set()
         self.path: Path | None = None
 
     async def start(self) -> Path:
@@ -90,10 +93,21 @@ class ControlServer:
         return path
 
     async def close(self) -> None:
+        """Stop serving. Bounded: from Python 3.12.1 on `wait_closed` waits for every open
+        handler, and the process must go on to close the link (its heartbeats stop, so the
+        autopilot's GCS failsafe takes a vehicle we leave) whatever a client does."""
         if self._server is not None:
-            self._server.close()
-            await self._server.wait_closed()
-            self._server = None
+            server, self._server = self._server, None
+            server.close()
+            close_clients = getattr(server, "close_clients", None)   # Python >= 3.13
+            if close_clients is not None:
+                close_clients()
+            try:
+                await asyncio.wait_for(server.wait_closed(), CLOSE_TIMEOUT_S)
+            except asyncio.TimeoutError:
+                pass
+            for task in list(self._handlers):
+                task.cancel()
         if self.path is not None:
             current = self.path.parent / "current"
             try:
@@ -108,13 +122,23 @@ class ControlServer:
             self.path = None
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.current_task()
+        if task is not None:
+            self._handlers.add(task)
+            task.add_done_callback(self._handlers.discard)
         try:
             if not _peer_is_us(writer):
                 reply: dict[str, Any] = {"ok": False, "error": "permission denied"}
             else:
-                line = await asyncio.wait_for(reader.readline(), REQUEST_TIMEOUT_S)
-                reply = await self._dispatch(line[:MAX_REQUEST_BYTES])
-        except (asyncio.TimeoutError, ConnectionError) as exc:
+                try:
+                    line = await asyncio.wait_for(reader.readline(), REQUEST_TIMEOUT_S)
+                except asyncio.TimeoutError as exc:
+                    raise ConnectionError(f"no request within {REQUEST_TIMEOUT_S:.0f} s") from exc
+                try:
+                    reply = await asyncio.wait_for(self._dispatch(line[:MAX_REQUEST_BYTES]), ANSWER_TIMEOUT_S)
+                except asyncio.TimeoutError:
+                    reply = {"ok": False, "error": f"the mission did not answer within {ANSWER_TIMEOUT_S:.0f} s"}
+        except ConnectionError as exc:
             reply = {"ok": False, "error": f"bad request: {exc}"}
         try:
             writer.write((json.dumps(reply, default=str) + "\n").encode())

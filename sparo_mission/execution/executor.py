@@ -102,6 +102,10 @@ class MissionModel:
         # before the detector saw the stall): treat as perched, the 'stay' reaction checks it
         return self._ex.data.attached or self._ex.tip_at_anchor()
 
+    def claws_may_hold(self, ev) -> bool:
+        d = self._ex.data
+        return d.attached and not d.claws_open
+
     def perched_reaction_is_stay(self, ev) -> bool:
         return self._ex.mission.safety.abort_perched == "stay"
 
@@ -207,7 +211,7 @@ class _Ctx:
 
     def stream_held_since(self, t_s: float) -> bool:
         wd = self._ex.watchdog
-        return wd.late or wd.last_resumed_s > t_s
+        return wd.late or wd.last_late_end_s > t_s
 
     def stream(self, source: Source) -> None:
         if self.alive:
@@ -281,7 +285,10 @@ class Executor:
         self._pilot_has_control = False
         self._link_stale_since: float | None = None   # set by the link monitor while telemetry is stale
         self._link_resumed_at_s = -math.inf
-        self._once: set[str] = set()
+        self._posted: set[tuple[str, Any]] = set()   # (monitor, episode) already posted
+        self._ended = False              # run() has left its loop: requests get the "ended" answer
+        self._perched_waits = 0          # entries into the perched wait (the battery's episodes)
+        self._source_refused_logged = False
         self._connected = False
         self.phases_seen: list[str] = []
         self._board = StatusBoard()
@@ -318,6 +325,8 @@ class Executor:
                 if item.ack is not None and not item.ack.done():
                     item.ack.set_result(self._ack(before, ok))
         finally:
+            self._ended = True
+            self._answer_pending()
             await self._cancel_phase()
             await cancel_and_wait(*monitors)
             await self.watchdog.stop()
@@ -337,14 +346,35 @@ class Executor:
     def exit_code(self) -> ExitCode:
         return self.data.exit_code()
 
+    def _ended_ack(self) -> dict[str, Any]:
+        state = self.model.state
+        return {"ok": False, "interrupted": state, "reaction": "none: the mission has ended", "state": state}
+
+    def _answer_pending(self) -> None:
+        """Answer every request still queued when the machine stopped: an operator who pressed
+        abort twice must get an answer, or the control socket's handler waits forever (and from
+        Python 3.12.1 on, closing the server waits for every handler)."""
+        while not self._queue.empty():
+            item = self._queue.get_nowait()
+            if item.ack is not None and not item.ack.done():
+                item.ack.set_result(self._ended_ack())
+
+    def _request(self, item: _Item) -> asyncio.Future:
+        fut = item.ack
+        assert fut is not None
+        if self._ended:
+            fut.set_result(self._ended_ack())
+        else:
+            self._queue.put_nowait(item)
+        return fut
+
     async def request_abort(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED,
                             source: str = "operator") -> dict[str, Any]:
         """Abort with the reaction of the current state; returns the acknowledgement. `source`:
         "operator" (socket, signal), or the monitor that asks (battery, watchdog, internal)."""
         fut = asyncio.get_running_loop().create_future()
-        self._queue.put_nowait(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome, "source": source},
-                                     fut))
-        return await fut
+        return await self._request(_Item(None, Trigger.ABORT, {"reason": reason, "outcome": outcome, "source": source},
+                                         fut))
 
     def request_abort_nowait(self, reason: str = "operator", outcome: Outcome = Outcome.ABORTED,
                              source: str = "operator") -> None:
@@ -354,8 +384,7 @@ class Executor:
         """`sparo-mission release` / `land`: only the perched wait takes them; the acknowledgement
         says what happens (or why nothing does)."""
         fut = asyncio.get_running_loop().create_future()
-        self._queue.put_nowait(_Item(None, trigger, {"reason": f"operator ({trigger.value})"}, fut))
-        return await fut
+        return await self._request(_Item(None, trigger, {"reason": f"operator ({trigger.value})"}, fut))
 
     def snapshot(self) -> StatusSnapshot:
         """The live status now (execution/status.py): what the control socket serves for
@@ -390,7 +419,15 @@ class Executor:
 
     # --------------------------------------------------------------------- services for phases
     def stream(self, source: Source) -> None:
-        if self._pilot_has_control or self.streamer.halted_reason is not None:
+        if self._pilot_has_control:
+            return
+        halted = self.streamer.halted_reason
+        if halted is not None:
+            # only the watchdog halts the streamer, after its BRAKE: the vehicle is no longer
+            # following setpoints, and the abort's reaction takes it from there (hold, land)
+            if not self._source_refused_logged:
+                self._source_refused_logged = True
+                self.event("stream_refused", state=self.model.state, reason=halted)
             return
         self.streamer.set_source(source)
 
@@ -436,6 +473,8 @@ class Executor:
     # ------------------------------------------------------------------------ machine callbacks
     async def _on_enter(self, name: State, ev) -> None:
         spec = SPEC[name]
+        if name in (State.STAY, State.ABORT_STAY):
+            self._perched_waits += 1
         fields: dict[str, Any] = {}
         if spec.target:
             fields["target"] = self.target.name
@@ -541,16 +580,20 @@ class Executor:
             self.request_abort_nowait(f"internal error: {err}", outcome=Outcome.FAILED, source="internal")
 
     # --------------------------------------------------------------------------------- monitors
-    def _post_once(self, key: str, trigger: Trigger, **kwargs: Any) -> None:
-        if key not in self._once:
-            self._once.add(key)
+    def _post(self, key: str, episode: Any, trigger: Trigger, **kwargs: Any) -> None:
+        """Post a monitor's trigger once per episode of what it watches (a link outage, a
+        watchdog fire, a machine state for the battery): a protection that fired once must fire
+        again the next time, e.g. a second link loss in the perched wait."""
+        if (key, episode) not in self._posted:
+            self._posted.add((key, episode))
             self._queue.put_nowait(_Item(None, trigger, kwargs))
 
     def _on_watchdog(self, reason: str) -> None:
         # Free flight: the watchdog has halted the streamer and commanded BRAKE (the link knows it
-        # is ours). Attached: it keeps the perched hold going. Either way the mission ends here.
-        self._post_once("watchdog", Trigger.ABORT, reason=f"setpoint watchdog: {reason}", outcome=Outcome.FAILED,
-                        source="watchdog")
+        # is ours). Attached: it keeps the perched hold going. Either way the mission aborts here,
+        # with the state's reaction; once per fire (it fires again after a resumed stream).
+        self._post("watchdog", self.watchdog.fires, Trigger.ABORT, reason=f"setpoint watchdog: {reason}",
+                   outcome=Outcome.FAILED, source="watchdog")
 
     async def _log_telemetry(self) -> None:
         last = None
@@ -589,7 +632,7 @@ class Executor:
             else:
                 cause = "pilot"
             self.event("pilot_override", mode=st.mode, state=self.model.state, cause=cause)
-            self._post_once("override", Trigger.OVERRIDE, mode=st.mode, cause=cause)
+            self._post("override", None, Trigger.OVERRIDE, mode=st.mode, cause=cause)
 
     async def _publish_status(self) -> None:
         while True:
@@ -627,9 +670,9 @@ class Executor:
                 self._link_stale_since = stale_since
                 self.event("link_stale", state=self.model.state, telemetry_age_s=round(age_s, 3))
             if now - stale_since >= limit_s and not self._pilot_has_control and not lost_logged:
-                lost_logged = True            # once per outage (the trigger itself is posted once)
+                lost_logged = True            # once per outage (and the trigger once per outage)
                 self.event("link_lost", state=self.model.state, outage_s=round(now - stale_since, 3))
-                self._post_once("link", Trigger.LINK_LOST)
+                self._post("link", stale_since, Trigger.LINK_LOST)
 
     async def _watch_battery(self) -> None:
         low_since = None
@@ -643,7 +686,11 @@ class Executor:
             now = self.clock()
             low_since = low_since or now
             if now - low_since >= BATTERY_LOW_FOR_S:
-                self.event("battery_low", battery_pct=pct, limit_pct=limit)
-                self._post_once("battery", Trigger.ABORT, reason=f"battery low ({pct:.0f} %)",
-                                outcome=Outcome.FAILED, source="battery")
+                # once, and once more each time the perched wait begins: there a low battery
+                # releases (safety.low_battery_perched), whatever an earlier battery abort did
+                episode = self._perched_waits
+                if ("battery", episode) not in self._posted:
+                    self.event("battery_low", battery_pct=pct, limit_pct=limit)
+                self._post("battery", episode, Trigger.ABORT, reason=f"battery low ({pct:.0f} %)",
+                           outcome=Outcome.FAILED, source="battery")
 

@@ -95,6 +95,7 @@ class Condition(enum.StrEnum):
     OPENING_REACTION_IS_FINISH = "opening_reaction_is_finish"
     BATTERY_SAYS_RELEASE = "battery_says_release"   # the abort is the low battery's, reaction "release"
     ABORT_BY_OPERATOR = "abort_by_operator"         # the operator's abort (socket, signal), not a monitor's
+    CLAWS_MAY_HOLD = "claws_may_hold"               # attached and the claws not known open (detach)
 
 
 class Callback(enum.StrEnum):
@@ -220,6 +221,10 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
     # -- operator abort (control socket, SIGINT/SIGTERM), low battery, stale setpoints -----------
     {"trigger": T.ABORT, "source": S.IDLE, "dest": S.DONE, "before": B.NOTE_ABORT},
     {"trigger": T.ABORT, "source": S.PREFLIGHT, "dest": S.ABORT_DISARM, "before": B.NOTE_ABORT},
+    # a detach with the claws still closed (`land` from the perched wait after a failed opening,
+    # or after a detach that did not get away) is a vehicle hanging from its target: never LAND
+    {"trigger": T.ABORT, "source": S.DETACH, "dest": S.ABORT_STAY, "conditions": C.CLAWS_MAY_HOLD,
+     "before": B.NOTE_ABORT},
     {"trigger": T.ABORT, "source": _IN_FLIGHT_FREE, "dest": S.ABORT_LAND, "before": B.NOTE_ABORT},
     {"trigger": T.ABORT, "source": S.PERCH, "dest": S.ABORT_LAND, "unless": C.ATTACHED,
      "before": B.NOTE_ABORT},

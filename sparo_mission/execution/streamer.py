@@ -6,6 +6,14 @@ more, it skips the missed ticks instead of sending a burst of stale setpoints, a
 Each tick asks the current *source* (a callable `t_s -> Setpoint`, set by the running phase and
 replaceable at any time) for the setpoint of that tick's grid time and hands it to `port.send`,
 which sends it exactly once: nothing else keeps the vehicle going.
+
+A setpoint the port rejects (its SetpointCheck: not finite, over a limit, outside the geofence)
+is never sent, and is never a silent latch: the streamer logs the rejection once per episode
+("setpoint_rejected", then "setpoint_rejection_ended" with how many ticks it lasted), keeps the
+source and asks it again on the next tick. One bad tick (a yaw ramp's rate spike) costs 10 ms of
+stream; a source that keeps being rejected leaves the newest sent setpoint ageing, so the watchdog
+holds the vehicle at 0.2 s and aborts the mission with the state's reaction (watchdog.py). Only
+the watchdog's own `halt` (it has commanded BRAKE) stops the streamer for good.
 """
 from __future__ import annotations
 
@@ -66,6 +74,10 @@ class SetpointStreamer:
         self._task: asyncio.Task[None] | None = None
         self._halted_reason: str | None = None
         self.error: BaseException | None = None
+        self.rejected: str | None = None      # the current rejection episode's error (None: the last tick sent)
+        self.rejected_since_s = math.nan
+        self.rejected_ticks = 0               # ticks rejected in the current episode
+        self.rejections = 0                   # rejected ticks in all
         self.last_setpoint: Setpoint | None = None
         # Written on the loop thread, read by the watchdog thread: a float attribute store is atomic.
         self.last_sent_s = math.nan
@@ -92,7 +104,7 @@ class SetpointStreamer:
     @property
     def streaming(self) -> bool:
         """True while setpoints are expected every tick: what the watchdog supervises. Stays True
-        after a rejected setpoint stopped the sends, so the watchdog brakes the vehicle."""
+        while the source's setpoints are rejected, so the watchdog holds the vehicle."""
         return self._source is not None
 
     @property
@@ -100,7 +112,8 @@ class SetpointStreamer:
         return self._halted_reason
 
     def halt(self, reason: str) -> None:
-        """Stop sending for good (the watchdog calls this when it takes over)."""
+        """Stop sending for good (the watchdog calls this when it has commanded BRAKE: setpoints
+        would be ignored outside GUIDED, and a later phase must not send any either)."""
         if self._halted_reason is None:
             self._halted_reason = reason
         self._source = None
@@ -155,17 +168,12 @@ class SetpointStreamer:
         try:
             setpoint = source(tick_s - self._source_t0_s)
             self._port.send(setpoint)
-        except Exception as exc:  # an invalid setpoint is a bug upstream: stop, let the watchdog hold
-            self.error = exc
-            # Stop sending but keep the source: the setpoints now go stale and the watchdog brakes.
-            self._halted_reason = f"setpoint rejected: {exc}"
-            _log.error("streamer stopped: %s", exc)
-            if self._log is not None:
-                self._log.event("streamer_error", error=str(exc))
-            if self._on_error is not None:
-                self._on_error(exc)
+        except Exception as exc:  # noqa: BLE001 - an invalid setpoint is a bug upstream: never sent
+            self._reject(exc)
             return
         now_s = self._clock()
+        if self.rejected is not None:
+            self._rejection_ended(now_s)
         if self.sent:
             self._periods_s.append(now_s - self.last_sent_s)
         self.last_sent_s = now_s
@@ -173,6 +181,29 @@ class SetpointStreamer:
         self.sent += 1
         if self._log is not None:
             self._log.setpoint(setpoint)
+
+    def _reject(self, exc: BaseException) -> None:
+        """Not sent; the source stays (asked again next tick), logged once per episode."""
+        self.error = exc
+        self.rejections += 1
+        self.rejected_ticks += 1
+        if self.rejected is not None:
+            return
+        self.rejected = f"{exc}"
+        self.rejected_since_s = self._clock()
+        _log.error("setpoint rejected (not sent): %s", exc)
+        if self._log is not None:
+            self._log.event("setpoint_rejected", error=str(exc))
+        if self._on_error is not None:
+            self._on_error(exc)
+
+    def _rejection_ended(self, now_s: float) -> None:
+        if self._log is not None:
+            self._log.event("setpoint_rejection_ended", rejected_ticks=self.rejected_ticks,
+                            rejected_for_s=round(now_s - self.rejected_since_s, 3), error=self.rejected)
+        self.rejected = None
+        self.rejected_since_s = math.nan
+        self.rejected_ticks = 0
 
     # -- stats ------------------------------------------------------------------------------------
 

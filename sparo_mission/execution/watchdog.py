@@ -12,7 +12,8 @@ setpoint the streamer sent:
                                             second (free flight: a position hold where the vehicle
                                             is; attached: level at the thrust it has, never a
                                             position target on a vehicle held by its claws), log
-                                            "stream_late"; when the stream is back: "stream_resumed"
+                                            "stream_late"; when the stream is back: "stream_resumed",
+                                            when it was stopped instead: "stream_stopped"
     stalled >  stall_limit_s (1.5 s: past   free flight: BRAKE and abort ("fired"); attached: keep
                GUID_TIMEOUT, before the     the hold going and abort (the mission's abort from a
                2 s GCS failsafe)            perched state keeps it perched). A rejected setpoint
@@ -50,8 +51,9 @@ class Watchdog:
     flies on its own (NAV_TAKEOFF, LAND) clear the source and are not supervised.
 
     `fired` (asyncio.Event) is set once the stall limit is passed (or a setpoint was rejected),
-    `reason` says why, `reaction_s` is the age of the newest setpoint then. `late_episodes`
-    counts late-and-resumed episodes."""
+    `reason` says why (None again once the stream is back after a fire that did not BRAKE: the
+    next stall fires again, `fires` counts them), `reaction_s` is the age of the newest setpoint
+    then. `late_episodes` counts late episodes."""
 
     def __init__(
         self,
@@ -90,7 +92,9 @@ class Watchdog:
         self.hold_error: BaseException | None = None
         self.late_since_s = math.nan          # the current late episode (nan: fresh)
         self.late_episodes = 0
-        self.last_resumed_s = math.nan        # when the newest late episode ended
+        self.last_resumed_s = math.nan        # when the stream last came back after a late episode
+        self.last_late_end_s = math.nan       # when the newest late episode ended (resumed or stopped)
+        self.fires = 0                        # how often it fired (again after a resumed stream)
         self.holds_sent = 0
         self._last_hold_s = -math.inf
         self._lock = threading.Lock()
@@ -143,29 +147,47 @@ class Watchdog:
         return now_s - newest_s
 
     def check(self, now_s: float, where: str) -> None:
+        """Decide under the lock, act outside it: a BRAKE waits for its COMMAND_ACK (MAVSDK
+        retransmits: up to ~2 s on a lossy link), and the other checker - the event loop's, whose
+        thread must never block - takes the same lock."""
         with self._lock:
-            age_s = self._age_s(now_s)
-            if age_s is None or age_s <= self.setpoint_timeout_s:
-                if self.late:
-                    self._resumed(now_s, where)
-                return
-            if not self.late:
-                self.late_since_s = now_s
-                self.late_episodes += 1
-                self._event("stream_late", setpoint_age_s=round(age_s, 3), detector=where,
-                            attached=bool(self._attached()))
-            if not self._vehicle_is_ours():
-                # the pilot, a GCS or an autopilot failsafe has the vehicle (the loop may be too
-                # frozen to have noticed): neither hold setpoints nor BRAKE may fight it
-                return
-            halted = self._streamer.halted_reason
-            if self.reason is None and (age_s > self.stall_limit_s or halted is not None):
-                self._fire(f"setpoint rejected ({halted})" if halted and age_s <= self.stall_limit_s else
-                           f"newest setpoint is {age_s:.3f} s old (limit {self.stall_limit_s:.3f} s)",
-                           now_s, where)
-            if not self.braked and now_s - self._last_hold_s >= HOLD_PERIOD_S:
-                self._last_hold_s = now_s
-                self._send_hold()
+            send_hold, brake_now = self._decide(now_s, where)
+        if brake_now:
+            self._brake_sync()
+        if send_hold:
+            self._send_hold()
+
+    def _decide(self, now_s: float, where: str) -> tuple[bool, bool]:
+        """(send a hold setpoint, BRAKE synchronously now); logs and fires. Under the lock."""
+        age_s = self._age_s(now_s)
+        if age_s is None:
+            if self.late:                 # the stream was stopped (a phase, the BRAKE), not resumed
+                self._late_ended(now_s, where, "stream_stopped",
+                                 why=self._streamer.halted_reason or "source cleared")
+            return False, False
+        if age_s <= self.setpoint_timeout_s:
+            if self.late:
+                self._late_ended(now_s, where, "stream_resumed")
+            return False, False
+        if not self.late:
+            self.late_since_s = now_s
+            self.late_episodes += 1
+            self._event("stream_late", setpoint_age_s=round(age_s, 3), detector=where,
+                        attached=bool(self._attached()), rejected=self._streamer.rejected)
+        if not self._vehicle_is_ours():
+            # the pilot, a GCS or an autopilot failsafe has the vehicle (the loop may be too
+            # frozen to have noticed): neither hold setpoints nor BRAKE may fight it
+            return False, False
+        brake_now = False
+        rejected = self._streamer.rejected
+        if self.reason is None and (age_s > self.stall_limit_s or rejected is not None):
+            brake_now = self._fire(f"setpoint rejected ({rejected})" if rejected and age_s <= self.stall_limit_s
+                                   else f"newest setpoint is {age_s:.3f} s old (limit {self.stall_limit_s:.3f} s)",
+                                   now_s, where)
+        send_hold = not self.braked and now_s - self._last_hold_s >= HOLD_PERIOD_S
+        if send_hold:
+            self._last_hold_s = now_s
+        return send_hold, brake_now
 
     def _vehicle_is_ours(self) -> bool:
         """In GUIDED by our own command (a port without a state - unit tests - always is)."""
@@ -174,12 +196,21 @@ class Watchdog:
             return True
         return getattr(state, "mode", "GUIDED") in ("GUIDED", "UNKNOWN", "") and not getattr(state, "mode_external", False)
 
-    def _resumed(self, now_s: float, where: str) -> None:
+    def _late_ended(self, now_s: float, where: str, event: str, **fields: Any) -> None:
+        """The late episode is over: the stream is back ("stream_resumed") or was stopped
+        ("stream_stopped": the source cleared, the streamer halted by our BRAKE). A watchdog that
+        fired while the claws held the vehicle (no BRAKE) is armed again once the stream is back:
+        a second stall must escalate too."""
         duration_s = now_s - self.late_since_s
         self.late_since_s = math.nan
-        self.last_resumed_s = now_s
-        self._event("stream_resumed", late_for_s=round(duration_s, 3), detector=where,
-                    holds_sent=self.holds_sent)
+        self.last_late_end_s = now_s
+        rearmed = event == "stream_resumed" and self.reason is not None and not self.braked
+        if event == "stream_resumed":
+            self.last_resumed_s = now_s
+        if rearmed:
+            self.reason = None
+        self._event(event, late_for_s=round(duration_s, 3), detector=where, holds_sent=self.holds_sent,
+                    **({"rearmed": True} if rearmed else {}), **fields)
 
     def _send_hold(self) -> None:
         sp = None
@@ -197,8 +228,11 @@ class Watchdog:
             self.hold_error = exc
             _log.error("watchdog: sending the hold setpoint failed: %s", exc)
 
-    def _fire(self, reason: str, now_s: float, where: str) -> None:
+    def _fire(self, reason: str, now_s: float, where: str) -> bool:
+        """Abort (and, in free flight, BRAKE). Under the lock; returns whether the caller - the
+        thread, which the frozen loop cannot help - must BRAKE synchronously, outside the lock."""
         self.reason = reason
+        self.fires += 1
         self.fired_at_s = now_s
         last_s = self._streamer.last_sent_s
         self.reaction_s = now_s - last_s if not math.isnan(last_s) else math.nan
@@ -210,18 +244,21 @@ class Watchdog:
             # free flight: the autopilot's own hold (BRAKE), now, whatever the loop does
             self._streamer.halt(f"watchdog: {reason}")
             self.braked = True
-            if self._hold_sync is not None and where == "thread":
-                try:
-                    self._hold_sync()
-                except Exception as exc:  # noqa: BLE001 - the loop side retries through port.hold()
-                    self.hold_error = exc
-                    _log.error("watchdog thread: synchronous BRAKE failed: %s", exc)
         loop = self._loop
         if loop is not None and not loop.is_closed():
             try:
-                loop.call_soon_threadsafe(self._fire_on_loop, attached, where)
+                loop.call_soon_threadsafe(self._fire_on_loop, attached, where, reason)
             except RuntimeError:
                 pass
+        return not attached and where == "thread" and self._hold_sync is not None
+
+    def _brake_sync(self) -> None:
+        """The thread's BRAKE (blocks until the ACK). Never under the lock."""
+        try:
+            self._hold_sync()
+        except Exception as exc:  # noqa: BLE001 - the loop side retries through port.hold()
+            self.hold_error = exc
+            _log.error("watchdog thread: synchronous BRAKE failed: %s", exc)
 
     def _event(self, name: str, **fields: Any) -> None:
         if self._log is not None:
@@ -229,11 +266,11 @@ class Watchdog:
 
     # -- loop side ---------------------------------------------------------------------------------
 
-    def _fire_on_loop(self, attached: bool, where: str) -> None:
+    def _fire_on_loop(self, attached: bool, where: str, reason: str) -> None:
         self.fired.set()
         if self._on_fire is not None:
             try:
-                self._on_fire(self.reason or "watchdog")
+                self._on_fire(reason)
             except Exception as exc:  # noqa: BLE001
                 _log.error("watchdog on_fire callback failed: %s", exc)
         if not attached and not self._thread_stop.is_set():
@@ -242,18 +279,19 @@ class Watchdog:
             task.add_done_callback(self._brake_tasks.discard)
 
     async def _brake_from_loop(self, where: str) -> None:
-        """BRAKE with an acknowledged command (the thread's synchronous one is not confirmed)."""
-        state = getattr(self._port, "state", None)
-        if where == "thread" and self.hold_error is None and getattr(state, "mode", "") == "BRAKE":
+        """BRAKE with an acknowledged command (the thread's synchronous one is not confirmed) -
+        only while the vehicle is still ours in GUIDED: after the thread's BRAKE it is in BRAKE
+        already, and a pilot who took over meanwhile (LOITER) must never be braked back."""
+        if not self._vehicle_is_ours():
             return
         try:
             await self._port.hold()
         except Exception as exc:  # noqa: BLE001
             self.hold_error = exc
             _log.error("watchdog: hold() failed: %s", exc)
-            # Retry only while the vehicle still follows setpoints (GUIDED): if the mode changed
-            # meanwhile (pilot, LAND commanded, a failsafe), a second BRAKE would fight it.
-            if self._hold_sync is not None and getattr(state, "mode", "GUIDED") == "GUIDED":
+            # Retry only while the vehicle still follows our setpoints (GUIDED, ours): if the mode
+            # changed meanwhile (pilot, LAND commanded, a failsafe), a second BRAKE would fight it.
+            if self._hold_sync is not None and self._vehicle_is_ours():
                 try:
                     self._hold_sync()
                 except Exception as exc2:  # noqa: BLE001

@@ -14,6 +14,24 @@ GRAVITY_M_S2 = 9.81
 
 
 @dataclass(frozen=True)
+class LimitTolerance:
+    """How far a setpoint may go past a limit of VehicleLimits: one tolerance for the planner's
+    check of its plans (every 100 Hz sample, solver.Planner.verify) and for SetpointCheck (every
+    setpoint sent), so that a plan the planner accepts is never refused under the branch.
+
+    The NLP holds the limits at its nodes; between them the integrated samples may overshoot a
+    little (measured: body rate < 1 %, tilt < 0.5 deg, thrust < 0.2 N), well inside what the
+    autopilot tolerates (ATC_ANGLE_MAX 40 deg against our 35, the motors' range against 45 N)."""
+
+    limit_rel: float = 0.01                   # speed, acceleration, body rate: 1 % over
+    thrust_n: float = 0.2                     # thrust bounds
+    tilt_rad: float = math.radians(0.5)
+
+
+LIMIT_TOLERANCE = LimitTolerance()
+
+
+@dataclass(frozen=True)
 class VehicleLimits:
     """Vehicle mass and the limits of eqs. (7)-(8)."""
 

@@ -46,6 +46,8 @@ class MissionData:
     traj_started_s: float = 0.0      # monotonic time of trajectory t = 0
     first_plan: Any = None           # PlanResult made in preflight (planner check before arming)
     attached: bool = False           # contact detected: the gripper may be closed on the target
+    claws_open: bool = True          # the claws are known open: unwound since the contact, and no
+                                     # failed detach since (a detach with them closed is hanging)
     contact: dict[str, Any] = field(default_factory=dict)
     t_open_s: float | None = None    # measured opening time t_o
     yaw_unwrapped_rad: float = 0.0   # continuous yaw at the end of yaw_open
@@ -267,7 +269,13 @@ class YawRamp:
         elif self.rate_rad_s < 0.0:
             cmd = max(cmd, measured - self.lead_max_rad)
         self.heading_rad = cmd
-        rate = (cmd - before) / dt if dt > 0.0 else self.rate_rad_s
+        # The feed-forward rate is the ramp's, never faster nor against it: at the hard stop the
+        # measured yaw springs back and the lead limit pulls the heading back with it; as a rate
+        # that was (cmd - before) / 10 ms = -3.49 rad/s for a 2 deg spring-back, over the body-rate
+        # limit, and the setpoint was rejected. The attitude target carries the pull-back.
+        raw = (cmd - before) / dt if dt > 0.0 else self.rate_rad_s
+        lo, hi = sorted((0.0, self.rate_rad_s))
+        rate = min(max(raw, lo), hi)
         return RateThrustTarget(w_rad_s=(0.0, 0.0, rate), thrust_n=self.thrust_n,
                                 q=level_quat(wrap_pi(cmd)))
 

@@ -26,6 +26,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     ok = await wait_for(ctx, lambda s: tip_m(ctx, s)[2] < clear_z, travel_s + m.timeouts.detach_stuck_s)
     if not ok:
         data.conclude(Outcome.FAILED, "detach: still attached after the descent")
+        data.claws_open = False      # whatever the opening said, the target still holds the vehicle
         # back up against the target and hang there rather than pull on it
         ctx.event("detach_failed", target=target.name, z_m=ctx.state.p_m[2])
         return PhaseResult(Trigger.FAILED, data.reason)

@@ -1,13 +1,17 @@
 """Safe ends: the abort reactions and 'stay perched'. Never drop the vehicle.
 
   disarm      on the ground: disarm if armed
-  hold_land   in flight, not perched: stop the trajectory, hold where we are, then land (or RTL)
+  hold_land   in flight, not perched: stop the trajectory, hold where we are, then land (or RTL,
+              where nothing is overhead)
   stay        perched: zero rates, thrust down to the dwell level; the gripper holds the vehicle
   pilot       the pilot changed the mode: we already stopped sending; do nothing more
   lost        link lost: the autopilot's GCS failsafe is in charge; wait for the link briefly
 """
 from __future__ import annotations
 
+import math
+
+from sparo_mission.mission.config import Mission
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n, returns, ticks,
     wait_for,
@@ -21,6 +25,27 @@ STAY_DROP_M = 0.10        # as the perch confirm: sag is normal, falling is not
 
 
 ON_GROUND_M = 0.15        # below this (and not in air) the vehicle is on the ground: disarm
+# RTL climbs straight up to RTL_ALT before it turns home. Within this horizontal distance of a
+# target's axis (a branch or cable of unknown length: the whole line) or of an obstacle's edge,
+# that climb would hit it: land there instead.
+RTL_OVERHEAD_CLEARANCE_M = 1.0
+
+
+def overhead(mission: Mission, p_m) -> str | None:
+    """What RTL's climb from p_m would hit (a target or obstacle above, within the clearance), or None."""
+    x, y, z = p_m
+    for t in mission.targets:
+        ax, ay, az = t.anchor_m
+        ux, uy = math.cos(t.axis_rad), math.sin(t.axis_rad)
+        off_axis_m = abs((x - ax) * uy - (y - ay) * ux)       # horizontal distance to the axis line
+        if az + t.diameter_m / 2 > z and off_axis_m < RTL_OVERHEAD_CLEARANCE_M + t.diameter_m / 2:
+            return f"target {t.name!r} overhead ({off_axis_m:.2f} m from its axis)"
+    for i, o in enumerate(mission.obstacles):
+        ox, oy, oz = o.center_m
+        off_m = math.hypot(x - ox, y - oy)
+        if oz + o.radius_m > z and off_m < RTL_OVERHEAD_CLEARANCE_M + o.radius_m:
+            return f"obstacle {i} overhead ({off_m:.2f} m from its centre)"
+    return None
 
 
 def on_ground(ctx: PhaseContext) -> bool:
@@ -60,6 +85,11 @@ async def hold_land(ctx: PhaseContext) -> PhaseResult:
         await ctx.port.hold()                             # BRAKE
     await wait_for(ctx, lambda s: norm(s.v_m_s) < SETTLED_M_S, ctx.mission.timeouts.hold_settle_s)
     rtl = ctx.mission.safety.abort_in_flight == "rtl"
+    if rtl:
+        hazard = overhead(ctx.mission, ctx.state.p_m)
+        if hazard is not None:
+            ctx.event("rtl_refused", reason=f"RTL climbs first: {hazard}; landing here instead")
+            rtl = False
     if not await land_and_wait(ctx, rtl=rtl):
         ctx.data.conclude(Outcome.FAILED, "not landed in time", append=True)
     return PhaseResult(Trigger.ENDED)
@@ -100,7 +130,8 @@ async def stay(ctx: PhaseContext) -> PhaseResult:
             return PhaseResult(Trigger.ENDED)
         if not waiting and t >= STAY_RAMP_S + 0.5:
             waiting = ctx.data.perched_waiting = True
-            ctx.event("stay_perched", target=ctx.target.name, thrust_n=f_idle,
+            # what goes to the vehicle (the streamer's newest setpoint), and what the wait asked for
+            ctx.event("stay_perched", target=ctx.target.name, thrust_n=ctx.last_thrust_n, target_thrust_n=f_idle,
                       waiting_for="sparo-mission release | land | abort")
     raise AssertionError("unreachable")
 

@@ -170,6 +170,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     # contact: from now on never a position target until released (a pendulum about the target)
     ctx.stream(level_thrust(ascent_thrust, ascent_thrust, 0.0, yaw_final))
     data.attached = True
+    data.claws_open = False          # closed on impact (Fig. 4): open again only after an unwind
     data.contact = {**_record(st, err, t_traj), "mean_v_up_m_s": mean_v_up,
                     "final_ascent": ascent_since is not None, "touch": touch, "surface": surface,
                     "T_s": traj.duration_s}

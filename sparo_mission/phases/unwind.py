@@ -24,5 +24,6 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         if t >= t_r:
             break
     ctx.stream(level_thrust(press, press, 0.0, wrap_pi(ctx.state.yaw_rad)))
+    ctx.data.claws_open = True       # opened (stall for t_d) and unwound for t_r = t_o: Fig. 4 "open"
     ctx.event("unwound", target=ctx.target.name, t_unwind_s=t_r)
     return PhaseResult(Trigger.UNWOUND)

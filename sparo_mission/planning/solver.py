@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..mission.config import GRAVITY_M_S2, GripperGeometry, Obstacle, PlannerSettings, VehicleLimits
+from ..mission.config import (
+    GRAVITY_M_S2, LIMIT_TOLERANCE, GripperGeometry, Obstacle, PlannerSettings, VehicleLimits,
+)
 from ..trajectory import Trajectory, sample_times_s
 from .codegen import default_cache_dir
 from .derivatives import StagewiseDerivatives, stagewise_functions
@@ -73,14 +75,15 @@ class StartState:
 
 @dataclass(frozen=True)
 class Tolerances:
-    """How far a 100 Hz sample may exceed a limit before the plan is rejected."""
+    """How far a 100 Hz sample may exceed a limit before the plan is rejected. The vehicle limits'
+    share is config.LIMIT_TOLERANCE, the one SetpointCheck applies to what is sent."""
 
-    limit_rel: float = 0.01          # speed, acceleration, body rate: 1 % over the limit
-    thrust_n: float = 0.2            # thrust bounds
+    limit_rel: float = LIMIT_TOLERANCE.limit_rel     # speed, acceleration, body rate
+    thrust_n: float = LIMIT_TOLERANCE.thrust_n       # thrust bounds
     obstacle_m: float = 0.005        # clearance r + delta
     tip_m: float = 0.01              # tip at the anchor at T
     contact_speed_m_s: float = 0.02  # final velocity vs [0, 0, contact_speed]
-    tilt_rad: float = math.radians(0.5)
+    tilt_rad: float = LIMIT_TOLERANCE.tilt_rad
     ground_m: float = 0.005
 
 

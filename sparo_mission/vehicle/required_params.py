@@ -83,12 +83,16 @@ def _below_low_volt(v: float, values: Mapping[str, float]) -> bool:
     return v > 0.0 and (low is None or v < low[1])
 
 
-# GCS failsafe actions that bring the vehicle down where it is or home; not 0 (off) nor
-# 2 (continue the mission in AUTO, deprecated). 5 = LAND is what we ship: RTL first climbs to
-# RTL_ALT, which under a branch means climbing into it.
-_FS_ACTIONS_OK = (1, 3, 4, 5, 6, 7)
-# Battery failsafe actions: anything but 0 (none) and 5 (terminate = motors off in the air).
-_BATT_ACTIONS_OK = (1, 2, 3, 4, 6, 7)
+# Failsafe actions that come down where the vehicle is, and nothing else. Our vehicle spends its
+# flight under, at or hanging from a branch: RTL first climbs straight up to RTL_ALT - into the
+# branch - and so do the fallbacks "SmartRTL or RTL" and "DO_LAND_START or RTL"; SmartRTL itself
+# flies back along a path recorded to SRTL_ACCURACY (2 m), cutting corners round the target.
+# FS_GCS_ENABLE (Copter events.cpp): 1 RTL, 3 SmartRTL or RTL, 4 SmartRTL or Land, 5 Land,
+# 6 DO_LAND_START or RTL, 7 Brake or Land; 0 off, 2 removed. We ship 5.
+_FS_ACTIONS_OK = (5, 7)
+# BATT_FS_LOW_ACT / BATT_FS_CRT_ACT: 1 Land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or Land,
+# 5 Terminate (motors off in the air), 6 DO_LAND_START or RTL, 7 Brake or Land; 0 none. We ship 1.
+_BATT_ACTIONS_OK = (1, 7)
 
 
 def _gcs_sysid_param(gcs_sysid: int) -> RequiredParam:
@@ -116,7 +120,8 @@ def table(gcs_sysid: int = 1) -> list[RequiredParam]:
         RequiredParam("FS_GCS_ENABLE", None, 5,
                       "GCS failsafe on (5 = LAND): if the companion's heartbeats stop the autopilot "
                       "lands instead of holding the last setpoint",
-                      ok=_one_of(*_FS_ACTIONS_OK), expect="enabled: one of 1,3,4,5,6,7 (5 = LAND shipped)"),
+                      ok=_one_of(*_FS_ACTIONS_OK),
+                      expect="5 (Land) or 7 (Brake or Land): RTL and SmartRTL climb or fly a path of their own near the branch"),
         _gcs_sysid_param(gcs_sysid),
         RequiredParam("FS_GCS_TIMEOUT", None, 2.0,
                       "seconds without companion heartbeats before the GCS failsafe fires "
@@ -135,10 +140,10 @@ def table(gcs_sysid: int = 1) -> list[RequiredParam]:
                       ok=_below_low_volt, expect="> 0 V and below BATT_LOW_VOLT"),
         RequiredParam("BATT_FS_LOW_ACT", None, 1,
                       "low battery -> LAND (1): RTL would climb into the perch structure",
-                      ok=_one_of(*_BATT_ACTIONS_OK), expect="an action, not 0 (none) or 5 (terminate)"),
+                      ok=_one_of(*_BATT_ACTIONS_OK), expect="1 (Land) or 7 (Brake or Land): not none, terminate, RTL or SmartRTL"),
         RequiredParam("BATT_FS_CRT_ACT", None, 1,
                       "critical battery -> LAND (1)",
-                      ok=_one_of(*_BATT_ACTIONS_OK), expect="an action, not 0 (none) or 5 (terminate)"),
+                      ok=_one_of(*_BATT_ACTIONS_OK), expect="1 (Land) or 7 (Brake or Land): not none, terminate, RTL or SmartRTL"),
         # -- speeds the autopilot uses on its own (takeoff, land, failsafe) ----------------------
         RequiredParam("LAND_SPD_MS", "LAND_SPEED", 0.5,
                       "final landing descent: gentle, the gripper hangs below the frame",

@@ -3,7 +3,8 @@ inside a geofence box around the mission. Pure (ENU/FLU, no MAVLink): the MAVSDK
 tests' fake vehicle run the same `SetpointCheck`.
 
 Margins: speed and acceleration may exceed the planner's limits by 20 % (tracking corrections on
-top of the plan); body rates and thrust are checked against the limits themselves.
+top of the plan); body rates, tilt and thrust by config.LIMIT_TOLERANCE, the tolerance the
+planner's own check of its plans allows: a plan it accepts is never refused here.
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from sparo_mission.mission.config import Mission, VehicleLimits
+from sparo_mission.mission.config import LIMIT_TOLERANCE, LimitTolerance, Mission, VehicleLimits
 from sparo_mission import frames
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3
 
@@ -56,12 +57,13 @@ class SetpointCheck:
         object.__setattr__(self, "geofence_m", (tuple(map(float, lo)), tuple(map(float, hi))))
 
     @classmethod
-    def for_limits(cls, limits: VehicleLimits, geofence_m: Box) -> SetpointCheck:
+    def for_limits(cls, limits: VehicleLimits, geofence_m: Box,
+                   tolerance: LimitTolerance = LIMIT_TOLERANCE) -> SetpointCheck:
         return cls(max_speed_m_s=limits.max_speed_m_s * SPEED_ACCEL_MARGIN,
                    max_accel_m_s2=limits.max_accel_m_s2 * SPEED_ACCEL_MARGIN,
-                   max_body_rate_rad_s=limits.max_body_rate_rad_s * (1.0 + 1e-9),  # the limit itself, less rounding
-                   max_thrust_n=limits.thrust_max_n, geofence_m=geofence_m,
-                   max_tilt_rad=limits.max_tilt_rad * (1.0 + 1e-9))
+                   max_body_rate_rad_s=limits.max_body_rate_rad_s * (1.0 + tolerance.limit_rel),
+                   max_thrust_n=limits.thrust_max_n + tolerance.thrust_n, geofence_m=geofence_m,
+                   max_tilt_rad=limits.max_tilt_rad + tolerance.tilt_rad)
 
     @classmethod
     def for_mission(cls, mission: Mission, geofence_margin_m: float = 2.0) -> SetpointCheck:

@@ -24,6 +24,7 @@ from sparo_mission.types import (
 )
 from sparo_mission.vehicle.mavlink_encoding import COPTER_MODE_NUMBERS
 from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
+from sparo_mission.vehicle.port import VehicleError
 from sparo_mission.vehicle.setpoint_check import SetpointCheck
 
 G = 9.81
@@ -47,6 +48,9 @@ class FakeVehicle:
         self.open_after_rad: float | None = 3.0   # None: the gripper never opens (yaw turns freely)
         self.disarm_when_idle_s: float | None = None  # land detector: disarm after idle this long
         self.prearm_ok = True
+        self.reject_sends = 0               # the next this many setpoints are refused (ValueError), as
+                                            # SetpointCheck refuses one: never reach the vehicle
+        self.reject_when = None             # or a predicate: refuse every setpoint it holds for
         # -- state
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
@@ -75,10 +79,15 @@ class FakeVehicle:
 
     # ------------------------------------------------------------------ modes
     def _command_mode(self, mode: str) -> None:
-        """A mode change through the port (ours), as MavsdkLink notes it before sending."""
+        """A mode change through the port (ours), as MavsdkLink notes it before sending; refused
+        like MavsdkLink's while the vehicle is someone else's (ModeTracker.refusal)."""
+        why = self.modes.refusal(self.armed)
+        if why is not None:
+            self.commands.append(f"refused {mode}")
+            raise VehicleError(f"mode {mode}: not sent: {why}")
         self.modes.command(mode)
-        self.modes.took_over()
         self.mode = mode
+        self.modes.took_over()
 
     # ------------------------------------------------------------------ VehiclePort
     async def connect(self, url, timeout_s):
@@ -121,6 +130,9 @@ class FakeVehicle:
         self.sp = first
 
     def send(self, sp):
+        if self.reject_sends > 0 or (self.reject_when is not None and self.reject_when(sp)):
+            self.reject_sends = max(0, self.reject_sends - 1)
+            raise ValueError("w_rad_s: injected rejection (test)")
         self.setpoint_check.check(sp)
         self.sent.append((self.now_s(), sp))
         if self.mode == "GUIDED":

@@ -7,6 +7,7 @@ Flights use `helpers.fake_vehicle.FakeVehicle` (kinematic vehicle + branch + win
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 
 import pytest
@@ -282,9 +283,24 @@ async def test_abort_in_flight_not_perched_holds_then_lands(tmp_path, state):
     assert phases(lines)[-2:] == ["abort", "done"]
 
 
-async def test_abort_in_flight_can_rtl_instead(tmp_path):
+async def test_abort_in_flight_can_rtl_instead_where_nothing_is_overhead(tmp_path):
+    m = fast_mission(abort_in_flight="rtl")
+    far = dataclasses.replace(m, targets=(dataclasses.replace(m.targets[0], anchor_m=(3.0, 0.0, 1.6)),))
+
+    async def airborne(ex, v):
+        while v.p[2] < 0.3:
+            await asyncio.sleep(0.01)
+    code, ack, v, lines = await _abort_in(tmp_path, "takeoff", mission=far, at=airborne)
+    assert "return to launch" in ack["reaction"] and "rtl" in v.commands and not events(lines, "rtl_refused")
+
+
+async def test_abort_under_a_target_lands_instead_of_rtl_climbing_into_it(tmp_path):
+    """RTL climbs straight up to RTL_ALT first: under the branch (the approach ends there) it
+    would hit it, so the abort lands where it is and says why."""
     code, ack, v, lines = await _abort_in(tmp_path, "approach", mission=fast_mission(abort_in_flight="rtl"))
-    assert "return to launch" in ack["reaction"] and "rtl" in v.commands
+    (refused,) = events(lines, "rtl_refused")
+    assert "branch-1" in refused["reason"] and "land" in v.commands and "rtl" not in v.commands
+    assert not v.armed and v.p[2] == 0.0
 
 
 async def test_abort_in_perch_before_contact_lands(tmp_path):

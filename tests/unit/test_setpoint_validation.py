@@ -70,11 +70,11 @@ def test_non_finite_rejected_with_field_named(check, setpoint, field):
     [
         (good_pva(v_m_s=(2.0, 1.5, 0.0)), "v_m_s"),                      # |v| 2.5 > 2.4
         (good_pva(a_m_s2=(0.0, 0.0, 5.0)), "a_m_s2"),                    # |a| 5 > 4.8
-        (good_pva(yaw_rad=None, yaw_rate_rad_s=math.radians(121)), "yaw_rate_rad_s"),
-        (RateThrustTarget(w_rad_s=(0.0, 0.0, math.radians(121.0)), thrust_n=20.0), "w_rad_s"),
+        (good_pva(yaw_rad=None, yaw_rate_rad_s=math.radians(121.5)), "yaw_rate_rad_s"),   # > 120 deg/s + 1 %
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, math.radians(121.5)), thrust_n=20.0), "w_rad_s"),
         (RateThrustTarget(w_rad_s=(1.5, 1.5, 0.0), thrust_n=20.0), "w_rad_s"),   # |w| 2.12 > 2.09
         (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=-0.1), "thrust_n"),
-        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=45.1), "thrust_n"),
+        (RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=45.3), "thrust_n"),          # > 45 N + 0.2 N
     ],
 )
 def test_out_of_limit_rejected_with_field_named(check, setpoint, field):

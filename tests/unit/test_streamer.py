@@ -111,20 +111,31 @@ async def test_source_replaced_at_any_time_and_cleared():
     assert port.sent[first2][1].p_m[1] < 0.011
 
 
-async def test_invalid_setpoint_halts_streamer():
-    class RejectingPort(FakePort):
-        def send(self, setpoint):
-            raise ValueError("p_m[2]: not finite")
+async def test_a_rejected_setpoint_is_never_sent_and_never_a_latch():
+    """A setpoint the port refuses is not sent; the source is asked again on the next tick, so a
+    one-tick spike costs one tick and a later good setpoint goes out. Logged once per episode."""
+    class FlakyPort(FakePort):
+        def __init__(self):
+            super().__init__()
+            self.refuse = True
 
-    errors = []
-    streamer = SetpointStreamer(RejectingPort(), on_error=errors.append)
+        def send(self, setpoint):
+            if self.refuse:
+                raise ValueError("p_m[2]: not finite")
+            super().send(setpoint)
+
+    errors, port = [], FlakyPort()
+    streamer = SetpointStreamer(port, on_error=errors.append)
     streamer.set_source(hover)
     streamer.start()
     await asyncio.sleep(0.05)
+    assert streamer.rejected and "p_m[2]" in streamer.rejected and not port.sent
+    assert streamer.streaming and streamer.halted_reason is None  # still supervised: the watchdog holds
+    port.refuse = False
+    await asyncio.sleep(0.05)
     await streamer.stop()
-    assert streamer.halted_reason and "p_m[2]" in streamer.halted_reason
-    assert len(errors) == 1
-    assert streamer.streaming  # still expected to stream: the watchdog must notice and brake
+    assert port.sent and streamer.rejected is None               # recovered by itself
+    assert len(errors) == 1 and streamer.rejections >= 4          # one report for the whole episode
 
 
 HOLD = PositionTarget(p_m=(9.0, 9.0, 9.0))          # what the watchdog sends while the stream is late

@@ -474,7 +474,8 @@ class MavsdkLink:
 
     async def _set_mode(self, mode: str) -> None:
         """DO_SET_MODE through MavlinkDirect (never the offboard plugin: no resend), then wait until
-        the heartbeats show it."""
+        the heartbeats show it. Refused while the vehicle is someone else's (ModeTracker.refusal)."""
+        self._refuse_if_not_ours(f"mode {mode}")
         previous = self.modes.command(mode)
         message = _message("COMMAND_LONG", self.target_sysid, wire.set_mode_fields(self.target_sysid, mode))
         try:
@@ -555,9 +556,19 @@ class MavsdkLink:
         until the autopilot ACKs (MAVSDK retransmits; ~2 s at worst). Raises VehicleError."""
         if self._hold_message is None:
             raise VehicleError("hold_now: not connected")
-        self.modes.command("BRAKE")
+        self._refuse_if_not_ours("mode BRAKE")
+        previous = self.modes.command("BRAKE")
+        try:
+            self._send_command_sync(self._hold_message, "mode BRAKE")
+        except VehicleError:
+            self.modes.command_failed(previous)
+            raise
         self.modes.took_over()
-        self._send_command_sync(self._hold_message, "mode BRAKE")
+
+    def _refuse_if_not_ours(self, what: str) -> None:
+        why = self.modes.refusal(self.telemetry.armed)
+        if why is not None:
+            raise VehicleError(f"{what}: not sent: {why}")
 
     async def land(self) -> None:
         """NAV_LAND (ArduCopter switches to LAND); returns once commanded."""
@@ -570,6 +581,7 @@ class MavsdkLink:
         await self._mode_by_action("RTL", "return to launch", self._action.return_to_launch)
 
     async def _mode_by_action(self, mode: str, what: str, call) -> None:
+        self._refuse_if_not_ours(what)
         previous = self.modes.command(mode)
         try:
             await self._run_action(what, call)

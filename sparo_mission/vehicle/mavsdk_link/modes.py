@@ -18,6 +18,8 @@ class ModeTracker:
         self.mode = "UNKNOWN"
         self.commanded: str | None = None
         self.external = False                # the mode changed to one we did not command
+        self.external_changes = 0            # how many such changes were seen
+        self._external_changes_at_command = 0
         self.history: collections.deque[tuple[float, str, bool]] = collections.deque(maxlen=history)
 
     @property
@@ -28,14 +30,26 @@ class ModeTracker:
         """Note `mode` as ours *before* sending it (the heartbeat showing it must not look external);
         returns the previous one for `command_failed`."""
         previous, self.commanded = self.commanded, mode
+        self._external_changes_at_command = self.external_changes
         return previous
 
     def command_failed(self, previous: str | None) -> None:
         self.commanded = previous
 
     def took_over(self) -> None:
-        """A mode we commanded was accepted: whatever happened before, we have the vehicle again."""
-        self.external = False
+        """A mode we commanded was accepted (call it after the ACK): we have the vehicle again -
+        unless someone else changed the mode after we sent ours (the pilot's LOITER over our
+        BRAKE): then the vehicle is theirs, and stays so."""
+        if self.external_changes == self._external_changes_at_command:
+            self.external = False
+
+    def refusal(self, armed: bool) -> str | None:
+        """Why we must not command a mode now, or None. A flying vehicle whose mode someone else
+        chose (pilot, GCS, an autopilot failsafe) is theirs: every command from our side - BRAKE,
+        LAND, RTL, GUIDED - would fight them. On the ground (disarmed) nothing is taken from anyone."""
+        if self.external and armed:
+            return f"the vehicle is in {self.mode}, not by our command (pilot, GCS or an autopilot failsafe)"
+        return None
 
     def observe(self, custom_mode: int, now_s: float) -> tuple[str, str, bool] | None:
         """A heartbeat's custom mode; (old, new, external) when it is a change, else None."""
@@ -48,5 +62,6 @@ class ModeTracker:
         self.custom_mode, self.mode = custom_mode, new
         if external:
             self.external = True
+            self.external_changes += 1
         self.history.append((now_s, new, external))
         return old, new, external
