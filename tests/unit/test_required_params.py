@@ -168,3 +168,30 @@ def test_sitl_battery_thresholds_fit_sitls_3s_pack_and_pass_our_check():
     assert "SIM_BATT_VOLTAGE" not in sitl and "FRAME_TYPE" not in sitl
     assert 9.0 < sitl["BATT_CRT_VOLT"] < sitl["BATT_LOW_VOLT"] < 12.6
     assert rp.check_params({**good_values(), **sitl}) == []
+
+
+@pytest.mark.parametrize("name, value, accepted", [
+    ("FS_GCS_ENABLE", 1, False),    # RTL: climbs straight up to RTL_ALT - into the branch
+    ("FS_GCS_ENABLE", 3, False),    # SmartRTL or RTL
+    ("FS_GCS_ENABLE", 4, False),    # SmartRTL or Land: a path of its own, recorded to 2 m
+    ("FS_GCS_ENABLE", 6, False),    # DO_LAND_START or RTL
+    ("FS_GCS_ENABLE", 5, True),     # Land (shipped)
+    ("FS_GCS_ENABLE", 7, True),     # Brake or Land
+    ("BATT_FS_LOW_ACT", 2, False),  # RTL
+    ("BATT_FS_LOW_ACT", 3, False),  # SmartRTL or RTL
+    ("BATT_FS_LOW_ACT", 5, False),  # terminate: motors off in the air
+    ("BATT_FS_LOW_ACT", 1, True),
+    ("BATT_FS_LOW_ACT", 7, True),
+    ("BATT_FS_CRT_ACT", 2, False),
+    ("BATT_FS_CRT_ACT", 3, False),
+    ("BATT_FS_CRT_ACT", 1, True),
+])
+def test_preflight_accepts_only_failsafe_actions_that_come_down_where_the_vehicle_is(name, value, accepted):
+    values = good_values()
+    values[name] = value
+    problems = rp.check_params(values)
+    if accepted:
+        assert problems == []
+    else:
+        (line,) = problems
+        assert line.startswith(name) and "RTL" in line

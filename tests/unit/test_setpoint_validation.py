@@ -203,3 +203,21 @@ def test_for_mission_fences_start_anchors_and_home():
     assert hi[2] >= max(t.anchor_m[2] for t in mission.targets) + 1.0
     assert link.sysid == mission.safety.gcs_sysid
     assert SetpointCheck.for_mission(mission, geofence_margin_m=1.0) == link.setpoint_check
+
+
+def test_the_planner_and_the_setpoint_check_share_one_tolerance(check):
+    """A plan the planner's verification accepts (its 100 Hz samples may exceed a limit by the
+    tolerance) must never be refused by SetpointCheck in the final ascent: a BRAKE under the
+    branch. Before: the planner allowed body rate +1 %, tilt +0.5 deg, thrust +0.2 N, the check 1e-9."""
+    from sparo_mission.planning.solver import Tolerances
+
+    tol = Tolerances()
+    w = LIMITS.max_body_rate_rad_s * (1 + tol.limit_rel) * 0.999      # inside what the planner accepts
+    tilt = LIMITS.max_tilt_rad + 0.9 * tol.tilt_rad
+    at_the_edge = RateThrustTarget(w_rad_s=(0.0, 0.0, w), thrust_n=LIMITS.thrust_max_n + 0.9 * tol.thrust_n,
+                                   q=(math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0))
+    check.check(at_the_edge)
+    past = RateThrustTarget(w_rad_s=(0.0, 0.0, LIMITS.max_body_rate_rad_s * (1 + tol.limit_rel) * 1.001),
+                            thrust_n=20.0)
+    with pytest.raises(ValueError, match="^w_rad_s"):
+        check.check(past)
