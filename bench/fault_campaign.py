@@ -98,12 +98,17 @@ SAFE_ENDS = ("landed, disarmed", "perched, armed", "perched, disarmed")
 @dataclass(frozen=True)
 class FaultDef:
     name: str
-    kind: str                       # truth | sigkill | stall | pilot | abort | wind | cpu
+    kind: str                       # truth | sigkill | stall | pilot | abort | wind | cpu | reject |
+                                    # abort2 | stall-pilot
     spec: str = ""
     stall_s: float = 0.0
     phases: tuple[str, ...] = PHASES
     vehicles: tuple[str, ...] = ("sim",)
     what: str = ""
+    # the operator's answers to the perched wait, in turn ("abort" once they run out)
+    operator: tuple[str, ...] = ("release", "abort")
+    abort_in_detach: bool = False   # and an abort 1 s into each detach that follows an operator's `land`
+    again_in_wait: bool = False     # the same injection again 0.5 s into the first perched wait
 
 
 FAULTS: dict[str, FaultDef] = {f.name: f for f in (
@@ -126,6 +131,19 @@ FAULTS: dict[str, FaultDef] = {f.name: f for f in (
              vehicles=("sim", "arducopter"), what="claws do not open"),
     FaultDef("wind", "wind", vehicles=("sim", "arducopter"), what="wind 0-3 m/s with gusts"),
     FaultDef("cpu-load", "cpu", vehicles=("sim", "arducopter"), what="a busy loop per core"),
+    # -- chains where two safety mechanisms meet (issue 19) --------------------------------------
+    FaultDef("reject-attached", "reject", stall_s=0.5, phases=("dwell", "yaw_open", "unwind"),
+             vehicles=("sim", "arducopter"), what="setpoints rejected for 0.5 s while attached"),
+    FaultDef("abort-twice", "abort2", phases=("approach", "dwell", "yaw_open", "land"),
+             vehicles=("sim", "arducopter"), what="sparo-mission abort twice at once"),
+    FaultDef("no-open-land-abort", "truth", "grip-no-open", phases=("dwell",), operator=("land", "abort"),
+             abort_in_detach=True, vehicles=("sim", "arducopter"),
+             what="claws do not open; operator: land, then abort during that detach"),
+    FaultDef("stall-then-pilot", "stall-pilot", "mode:LOITER", stall_s=2.0, phases=("approach", "detach"),
+             vehicles=("sim", "arducopter"),
+             what="event loop blocked 2 s, pilot switches to LOITER after the watchdog's BRAKE (lands 5 s later)"),
+    FaultDef("cut-3s-twice", "truth", "cut:3", phases=("dwell",), again_in_wait=True,
+             what="link cut 3 s, and again in the perched wait"),
 )}
 
 
@@ -452,8 +470,10 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         # PYTHONFAULTHANDLER: a process that does not exit gets SIGABRT first, which prints every
         # thread's stack to mission.out (then SIGKILL)
         env = {**os.environ, "XDG_RUNTIME_DIR": str(xdg), "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
-        if fd.kind == "stall":
+        if fd.kind in ("stall", "stall-pilot"):
             env.update(SPARO_FAULT_HOOKS="1", SPARO_FAULT_STALL_S=str(fd.stall_s))
+        elif fd.kind == "reject":
+            env.update(SPARO_FAULT_HOOKS="1", SPARO_FAULT_REJECT_S=str(fd.stall_s))
         mcmd = [_exe("sparo-mission"), "run", str(mission), "--connect", url, "--log-dir", str(log_dir),
                 "--configure-params"]
         mout = open(run.dir / "mission.out", "wb")
@@ -467,6 +487,9 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         pilot_land_at = None
         operator_at = None          # the perched wait began: the operator answers then
         answers: list[dict] = []
+        detach_abort_at = None      # after an operator's `land`: abort 1 s into its detach
+        again_at = None             # the injection once more (again_in_wait)
+        pilot_at = None             # stall-pilot: the pilot's mode change, during the watchdog's BRAKE
         killed_at_t = None
         deadline = time.monotonic() + MISSION_TIMEOUT_S
         hung = False
@@ -486,11 +509,16 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                     result_seen_at = now
                 elif r.get("kind") == "event" and r.get("event") == "stay_perched":
                     operator_at = now + OPERATOR_ANSWERS_AFTER_S
+                    if fd.again_in_wait and injected is not None and "again_t" not in injected and again_at is None:
+                        again_at = now + 0.5
+                if (fd.abort_in_detach and r.get("kind") == "phase" and r.get("phase") == "detach"
+                        and answers and answers[-1]["command"] == "land"):
+                    detach_abort_at = now + 1.0
             if operator_at is not None and now >= operator_at:
                 # an operator who watches the perched wait: `release` (open, detach, land); if it
                 # comes back (the claws would not open), `abort` (end there, the vehicle hanging)
                 operator_at = None
-                command = "release" if not answers else "abort"
+                command = fd.operator[len(answers)] if len(answers) < len(fd.operator) else "abort"
                 p = subprocess.run([_exe("sparo-mission"), command], env=env, capture_output=True, text=True,
                                    timeout=30)
                 answers.append({"t": round(now - t0, 3) if t0 else None, "command": command,
@@ -522,6 +550,18 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                     p = subprocess.run([_exe("sparo-mission"), "abort"], env=env, capture_output=True, text=True,
                                        timeout=30)
                     injected.update(spec="sparo-mission abort", reply=(p.stdout + p.stderr).strip()[-200:])
+                elif fd.kind == "reject":
+                    os.kill(mission_proc.pid, signal.SIGUSR2)
+                    injected["spec"] = f"SIGUSR2 (setpoints rejected {fd.stall_s:g} s)"
+                elif fd.kind == "abort2":
+                    both = [subprocess.Popen([_exe("sparo-mission"), "abort"], env=env, stdout=subprocess.PIPE,
+                                             stderr=subprocess.STDOUT, text=True) for _ in range(2)]
+                    injected.update(spec="sparo-mission abort x2",
+                                    replies=[p.communicate(timeout=30)[0].strip()[-200:] for p in both])
+                elif fd.kind == "stall-pilot":
+                    os.kill(mission_proc.pid, signal.SIGUSR1)
+                    injected["spec"] = f"SIGUSR1 (stall {fd.stall_s:g} s), then {fd.spec}"
+                    pilot_at = now + fd.stall_s - 0.3       # after the thread's BRAKE (1.5 s), before the loop wakes
                 elif fd.kind == "cpu":
                     n = os.cpu_count() or 2
                     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
@@ -529,6 +569,24 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
             if pilot_land_at is not None and now >= pilot_land_at:
                 pilot_land_at = None
                 pilot_lands(truth, watch, injected)
+            if pilot_at is not None and now >= pilot_at:
+                pilot_at = None
+                if watch is not None:
+                    watch.set_mode(5)
+                else:
+                    truth.inject(fd.spec)
+                injected["pilot_t"] = round(now - t0, 3)
+                pilot_land_at = now + PILOT_LANDS_AFTER_S
+            if again_at is not None and now >= again_at:
+                again_at = None
+                truth.inject(fd.spec)
+                injected["again_t"] = round(now - t0, 3)
+            if detach_abort_at is not None and now >= detach_abort_at:
+                detach_abort_at = None
+                p = subprocess.run([_exe("sparo-mission"), "abort"], env=env, capture_output=True, text=True,
+                                   timeout=30)
+                answers.append({"t": round(now - t0, 3) if t0 else None, "command": "abort (in the detach)",
+                                "reply": (p.stdout + p.stderr).strip()[-200:]})
             if now > deadline:
                 hung = True
                 _stop(mission_proc, signal.SIGINT, 20.0, group=True)

@@ -130,7 +130,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, abort_on_signal(ex, sig))
                 signals_installed.append(sig)
-        signals_installed += install_fault_hooks(loop, log)
+        signals_installed += install_fault_hooks(loop, log, ex.streamer)
         if on_executor is not None:
             on_executor(ex)
         code = await ex.run()
@@ -192,22 +192,48 @@ def _log_tlog(log, port, tlog_path: Path, say: Echo | None) -> None:
 # ------------------------------------------------------------------ test hook (off by default)
 FAULT_HOOKS_ENV = "SPARO_FAULT_HOOKS"          # "1" enables the hooks below (bench/fault_campaign.py)
 FAULT_STALL_ENV = "SPARO_FAULT_STALL_S"        # how long SIGUSR1 blocks the event loop [s], default 1
+FAULT_REJECT_ENV = "SPARO_FAULT_REJECT_S"      # how long after SIGUSR2 the stream's setpoints are refused [s]
 STALL_SIGNAL = signal.SIGUSR1
+REJECT_SIGNAL = signal.SIGUSR2
 
 
-def install_fault_hooks(loop: asyncio.AbstractEventLoop, log) -> list[int]:
+class _RejectWindow:
+    """The stream's port, refusing every setpoint until `until_s` (as SetpointCheck refuses one)."""
+
+    def __init__(self, clock: Callable[[], float]):
+        self._port: Any = None
+        self._clock = clock
+        self.until_s = -math.inf
+
+    def around(self, port: Any) -> "_RejectWindow":
+        self._port = port
+        return self
+
+    def send(self, setpoint) -> None:
+        if self._clock() < self.until_s:
+            raise ValueError("setpoint: refused by the fault hook (SIGUSR2)")
+        self._port.send(setpoint)
+
+
+def install_fault_hooks(loop: asyncio.AbstractEventLoop, log, streamer: Any = None) -> list[int]:
     """A diagnostic TEST HOOK, never enabled in flight: with SPARO_FAULT_HOOKS=1 in the environment,
     SIGUSR1 blocks this process's event loop for SPARO_FAULT_STALL_S seconds (default 1.0), as a
     blocking call in a phase would, while every thread (MAVSDK's heartbeats and resend, the
     watchdog thread, the log's flusher) keeps running. SIGSTOP would freeze all of them: a
-    different fault. Logs `fault_hook_stall` before and `fault_hook_stall_end` after. Returns the
-    signals it installed (for removal)."""
+    different fault. Logs `fault_hook_stall` before and `fault_hook_stall_end` after. With a
+    `streamer`, SIGUSR2 makes its setpoints rejected for SPARO_FAULT_REJECT_S seconds (default
+    0.5; the watchdog's own holds still go out), logged `fault_hook_reject`. Returns the signals it
+    installed (for removal)."""
     if os.environ.get(FAULT_HOOKS_ENV) != "1":
         return []
-    try:
-        stall_s = float(os.environ.get(FAULT_STALL_ENV, "1.0"))
-    except ValueError:
-        stall_s = 1.0
+
+    def seconds(env: str, default: float) -> float:
+        try:
+            return float(os.environ.get(env, default))
+        except ValueError:
+            return default
+    stall_s = seconds(FAULT_STALL_ENV, 1.0)
+    reject_s = seconds(FAULT_REJECT_ENV, 0.5)
 
     def stall() -> None:
         log.event("fault_hook_stall", stall_s=stall_s)
@@ -215,8 +241,20 @@ def install_fault_hooks(loop: asyncio.AbstractEventLoop, log) -> list[int]:
         log.event("fault_hook_stall_end", stall_s=stall_s)
 
     loop.add_signal_handler(STALL_SIGNAL, stall)
-    log.event("fault_hooks", enabled=True, stall_signal=STALL_SIGNAL.name, stall_s=stall_s)
-    return [STALL_SIGNAL]
+    installed = [STALL_SIGNAL]
+    if streamer is not None:
+        window = _RejectWindow(loop.time)
+        streamer.wrap_port(window.around)
+
+        def reject() -> None:
+            window.until_s = loop.time() + reject_s
+            log.event("fault_hook_reject", reject_s=reject_s)
+
+        loop.add_signal_handler(REJECT_SIGNAL, reject)
+        installed.append(REJECT_SIGNAL)
+    log.event("fault_hooks", enabled=True, stall_signal=STALL_SIGNAL.name, stall_s=stall_s,
+              reject_signal=REJECT_SIGNAL.name if streamer is not None else None, reject_s=reject_s)
+    return installed
 
 
 def abort_on_signal(ex, sig: int):

@@ -97,6 +97,10 @@ class SetpointStreamer:
         """Stop sending (e.g. before NAV_LAND or while the autopilot flies a takeoff itself)."""
         self._source = None
 
+    def wrap_port(self, wrap: Callable[[Any], Any]) -> None:
+        """Send through `wrap(port)` from now on (the fault hooks' rejection window, flight.py)."""
+        self._port = wrap(self._port)
+
     @property
     def source(self) -> SetpointSource | None:
         return self._source
