@@ -2,7 +2,9 @@
 
 Every error is one line on stderr, no traceback; exit codes follow conventions.md
 (0 ok, 2 invalid input, 3 vehicle unusable before takeoff, 4 aborted, 5 failed in flight).
-Heavy imports (CasADi, MAVSDK) happen inside the commands that need them.
+Heavy imports (CasADi, MAVSDK, and even the mission loader with its schema) happen inside the
+commands that need them: `sparo-mission abort` must start in a fraction of a second on a busy
+companion computer (it took 16 s under the fault campaign's load with the loader imported first).
 """
 from __future__ import annotations
 
@@ -13,10 +15,31 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from sparo_mission.flight import default_log_dir
-from sparo_mission.mission import Mission, MissionError, load
 from sparo_mission.types import ExitCode
+
+if TYPE_CHECKING:
+    from sparo_mission.mission import Mission
+
+
+def default_log_dir() -> Path:
+    from sparo_mission.flight import default_log_dir as default
+
+    return default()
+
+
+def _invalid(problems: list[str]) -> Exception:
+    """The mission's invalid-input error (exit 2), its module imported only when it is needed."""
+    from sparo_mission.mission import MissionError
+
+    return MissionError(problems)
+
+
+def _is_invalid_input(exc: BaseException) -> bool:
+    from sparo_mission.mission import MissionError
+
+    return isinstance(exc, MissionError)
 
 
 def _error(message: str) -> None:
@@ -25,6 +48,8 @@ def _error(message: str) -> None:
 
 
 def _load_mission(path: str | None) -> Mission:
+    from sparo_mission.mission import load
+
     return load(path)  # None -> packaged default
 
 
@@ -35,7 +60,7 @@ def _envelope(args: argparse.Namespace):
     try:
         return load_envelope(getattr(args, "envelope", None))
     except EnvelopeError as exc:
-        raise MissionError([str(exc)]) from None
+        raise _invalid([str(exc)]) from None
 
 
 def _with_envelope_angle(mission: Mission, env) -> Mission:
@@ -53,7 +78,7 @@ def _with_envelope_angle(mission: Mission, env) -> Mission:
 def _envelope_verdict(problems: list[str], strict: bool) -> int:
     """Print the envelope check: warnings, or with --strict errors (exit 2)."""
     if problems and strict:
-        raise MissionError(problems)
+        raise _invalid(problems)
     for line in problems:
         _error(f"warning: {line}")
     return ExitCode.OK
@@ -80,7 +105,7 @@ def _pick_target(mission: Mission, which: str | None):
     for i, t in enumerate(mission.targets):
         if t.name == which or str(i) == which:
             return i, t
-    raise MissionError([f"--target: no target named {which!r} (targets: {', '.join(t.name for t in mission.targets)})"])
+    raise _invalid([f"--target: no target named {which!r} (targets: {', '.join(t.name for t in mission.targets)})"])
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -152,7 +177,7 @@ def dry_run_options(args: argparse.Namespace) -> dict:
         opts["gcs"] = args.gcs
     problem = simulated_vehicle.dry_run_arguments_problem(**opts)
     if problem:
-        raise MissionError([problem])
+        raise _invalid([problem])
     return opts
 
 
@@ -308,12 +333,14 @@ def main(argv: list[str] | None = None) -> int:
         return ExitCode.INVALID_INPUT if exc.code else ExitCode.OK
     try:
         return int(args.func(args))
-    except MissionError as exc:
-        _error(str(exc))
-        return ExitCode.INVALID_INPUT
     except KeyboardInterrupt:
         _error("interrupted")
         return ExitCode.ABORTED
+    except Exception as exc:
+        if not _is_invalid_input(exc):
+            raise
+        _error(str(exc))
+        return ExitCode.INVALID_INPUT
 
 
 if __name__ == "__main__":
