@@ -127,6 +127,7 @@ class PerchSettings:
     retreat_below_anchor_m: float = 1.0       # safe point under the anchor to retry from
     max_retries: int = 2
     dwell_thrust_fraction: float = 0.0        # 0 = motors idle while perched
+    terminal_guidance: bool = True            # steer the final ascent across onto the anchor (phases/terminal_guidance.py)
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,7 @@ PERCH = _object({
     "retreat_below_anchor_m": _positive(10.0),
     "max_retries": {"type": "integer", "minimum": 0, "maximum": 10},
     "dwell_thrust_fraction": _number(0.0, 1.0),
+    "terminal_guidance": {"type": "boolean"},
 })
 
 RELEASE = _object({

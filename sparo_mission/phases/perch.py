@@ -17,7 +17,9 @@ So:
    (SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3: no position loop at all). The plan decelerates
    to the contact speed over these centimetres (switching to a constant thrust instead, the
    claws hit at 0.7 m/s instead of 0.3); after T a free vehicle keeps rising a little faster,
-   and nothing pulls the body sideways when the claws close.
+   and nothing pulls the body sideways when the claws close. With perch.terminal_guidance (the
+   default) the thrust vector is tilted across the target onto the anchor from the tip's error
+   and the wind's share of the lean (terminal_guidance.py); without it, open-loop.
 3. Contact = the climb stops at the target: the mean vertical speed over CONTACT_STOP_S below
    CONTACT_STOP_M_S while the tip is within CONTACT_NEAR_M of the anchor and a climb is
    commanded. A mean, because the body bounces on the impact (+-0.14 m/s in the first 0.1 s).
@@ -41,6 +43,7 @@ from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, Source, hold_position, hover_thrust_n, level_quat, level_thrust, norm, now_s,
     returns, sub, ticks, tip_m, wrap_pi,
 )
+from sparo_mission.phases.terminal_guidance import LeanBeyondPlan, TerminalGuidance
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
 CAPTURE_M = 0.06                  # ... if the tip is this close to the target's axis sideways
@@ -123,6 +126,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     touch = surface = None        # first sample near the anchor / on the target's surface (report)
     ascent_since = None           # final ascent started (monotonic s)
     stop = StopDetector(CONTACT_STOP_S)
+    lean = LeanBeyondPlan(target, m.vehicle.mass_kg)   # the wind's share, for the terminal guidance
+    guidance = None
     async for _ in ticks():
         st = ctx.state
         now = now_s()
@@ -136,12 +141,21 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             surface = _record(st, err, t_traj)
 
         fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > FRESH_S)
+        if fresh and ascent_since is None and t_traj < traj.duration_s:
+            planned = traj.sample(t_traj)
+            lean.update(now, st.q, planned.q_wxyz, planned.thrust_n)
         if fresh and ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
             if _across(target, err) <= CAPTURE_M:
                 ascent_since = now
-                ctx.stream(final_ascent_source(traj, t_traj, yaw_final, ascent_thrust))
+                if m.perch.terminal_guidance:
+                    guidance = TerminalGuidance(ctx, traj, t_traj, yaw_final, ascent_thrust,
+                                                wind_m_s2=lean.value_m_s2, fresh_s=FRESH_S)
+                    ctx.stream(guidance)
+                else:
+                    ctx.stream(final_ascent_source(traj, t_traj, yaw_final, ascent_thrust))
                 ctx.event("final_ascent", target=target.name, tip_error_m=list(err), v_m_s=list(st.v_m_s),
-                          t_traj_s=t_traj, thrust_n=ascent_thrust)
+                          t_traj_s=t_traj, thrust_n=ascent_thrust, guidance=guidance is not None,
+                          wind_m_s2=round(lean.value_m_s2, 3))
 
         # the climb stopped at the target: the impact (whichever control is active). Only while
         # a climb is commanded: the position push after T itself ends in a stop.
@@ -172,6 +186,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     data.attached = True
     data.claws_open = False          # closed on impact (Fig. 4): open again only after an unwind
     data.contact = {**_record(st, err, t_traj), "mean_v_up_m_s": mean_v_up,
+                    "guidance_a_c_m_s2": round(guidance.last_a_c_m_s2, 3) if guidance else None,
                     "final_ascent": ascent_since is not None, "touch": touch, "surface": surface,
                     "T_s": traj.duration_s}
     ctx.event("contact", target=target.name, **data.contact)

@@ -23,7 +23,9 @@ def _write(path: Path, records: list[dict], tail: str = "") -> Path:
 
 def test_the_matrix_is_fault_by_phase_with_the_cells_a_fault_can_act_in():
     cells = fc.all_cells("sim")
-    assert len(fc.FAULTS) == 16 and len(cells) == 14 * 8 + 3 + 5
+    chains = ("reject-attached", "abort-twice", "no-open-land-abort", "stall-then-pilot", "cut-3s-twice")
+    assert len(fc.FAULTS) == 16 + len(chains) and set(chains) <= set(fc.FAULTS)
+    assert len(cells) == 14 * 8 + 3 + 5 + (3 + 4 + 1 + 2 + 1)      # the issue-19 chains: where they can act
     assert ("grip-no-close", "dwell") not in cells and ("grip-no-open", "yaw_open") in cells
     assert {p for _, p in cells} == set(fc.PHASES)
     assert all(f.kind not in ("truth",) or f.spec for f in fc.FAULTS.values())
