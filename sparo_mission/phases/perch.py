@@ -43,7 +43,7 @@ from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, Source, hold_position, hover_thrust_n, level_quat, level_thrust, norm, now_s,
     returns, sub, ticks, tip_m, wrap_pi,
 )
-from sparo_mission.phases.terminal_guidance import LeanBeyondPlan, TerminalGuidance
+from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
 CAPTURE_M = 0.06                  # ... if the tip is this close to the target's axis sideways
@@ -142,7 +142,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
 
         fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > FRESH_S)
         if fresh and ascent_since is None and t_traj < traj.duration_s:
-            planned = traj.sample(t_traj)
+            planned = traj.sample(max(0.0, t_traj - LEAN_LAG_S))   # what a lagging attitude shows now
             lean.update(now, st.q, planned.q_wxyz, planned.thrust_n)
         if fresh and ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
             if _across(target, err) <= CAPTURE_M:

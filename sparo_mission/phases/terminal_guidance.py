@@ -15,20 +15,27 @@ tilted across the target by a lateral acceleration command
           the plan just before the switch - its lean beyond the plan's (LeanBeyondPlan) - which
           the open-loop ascent would otherwise drop the moment it starts
 
-The feedback fades out over the last FADE_M below the target's underside: at the impact the
-body bounces sideways (measured: 0.2 m/s across within 40 ms), and a damping term answering that
-bounce leaned the vehicle 8 deg while the claws closed - it slid off the branch (emulator, 2 m/s
-crosswind, three confirms failed with the tip 0-2.5 cm from the anchor). At the impact the lean
-is the plan's plus the wind's share, as a position-controlled vehicle would have it.
-
 and the commanded thrust vector (per unit mass) becomes f' = (tau/m) b3 + a_c n (n: the across
 direction), i.e. attitude q' = R(b3 -> f'/|f'|) q and thrust m |f'|; the plan's body rates stay
-the feed-forward. k_p = w_n^2, k_d = 2 zeta w_n with w_n = 4 rad/s, zeta = 1: the 10 cm take
-~0.3 s and the attitude loop answers a lean step in ~0.15-0.2 s; with w_n = 6, zeta = 0.8 the
-emulator's crosswind flights overshot 2 cm of error to 5 cm the other way. The damping term does
-most of the work: open-loop, the lean the wind needs is dropped at the switch and the tip drifts
-downwind at 0.15-0.2 m/s within 0.2 s (measured on the emulator, 2-3 m/s crosswind), which the
-wind's share and the damping hold. With e = 0, de/dt = 0 and no wind the command is the plan's own.
+the feed-forward. With e = 0, de/dt = 0 and no wind the command is the plan's own.
+
+Gains. The loop closes through the autopilot's attitude response, which lags ~0.2 s on
+ArduCopter 4.8 (the issue-17 probe; ~0.1 s on our emulator). With that delay a crossover above
+~2 rad/s has no phase margin left: the first gains (w_n = 6 rad/s) overshot 2 cm of error to 5 cm
+the other way on the emulator. So k_d = 2 /s, k_p = 1 /s^2: the terminal guidance mostly damps
+the drift the open-loop ascent starts with (0.15-0.2 m/s across within 0.2 s in a 2-3 m/s
+crosswind, measured on the emulator) and leaves the position to the approach.
+
+The wind's share is the lean beyond the plan *delayed by that lag*: compared with the plan at the
+same instant, the real ArduCopter's lagging attitude looked like 0.65-0.74 m/s^2 of "wind" in
+still air at the switch (the plan straightens up as it decelerates), and that lean, kept through
+the ascent, carried the tip 5-7 cm off at 0.26 m/s (two confirms failed, the vehicle caught at
+2.1 m/s down - the fault campaign on ArduCopter 4.8 called it a fall).
+
+The feedback fades out over the last FADE_M below the target's underside: at the impact the
+body bounces sideways (0.2 m/s across within 40 ms), and a damping term answering that bounce
+leans the vehicle while the claws close. At the impact the lean is the plan's plus the wind's
+share, as a position-controlled vehicle would have it.
 """
 from __future__ import annotations
 
@@ -39,12 +46,11 @@ from sparo_mission.mission.config import Target
 from sparo_mission.phases.base import level_quat, tip_m
 from sparo_mission.types import RateThrustTarget, Setpoint, Vec3
 
-OMEGA_N_RAD_S = 4.0
-ZETA = 1.0
-K_P = OMEGA_N_RAD_S ** 2              # [1/s^2]
-K_D = 2.0 * ZETA * OMEGA_N_RAD_S      # [1/s]
+K_P = 1.0                             # [1/s^2]
+K_D = 2.0                             # [1/s]
 A_MAX_M_S2 = 2.0                      # ~11 deg of extra lean at most
-LEAN_TAU_S = 0.25                     # the wind estimate: low-pass of the lean beyond the plan
+LEAN_TAU_S = 0.5                      # the wind estimate: low-pass of the lean beyond the plan ...
+LEAN_LAG_S = 0.2                      # ... compared with the plan this long before (the attitude lag)
 TILT_MARGIN_RAD = math.radians(2.0)   # stay this far inside the vehicle's tilt limit
 FADE_M = 0.03                         # the feedback fades out over this last distance below the target
 
@@ -82,8 +88,9 @@ def tilted(q, thrust_n: float, mass_kg: float, a_c_m_s2: float, n: Vec3) -> tupl
 
 
 class LeanBeyondPlan:
-    """The lateral acceleration across the target that the autopilot adds to the plan (wind,
-    tracking): (tau/m) (b3_measured - b3_planned) . n, low-passed over LEAN_TAU_S."""
+    """The lateral acceleration across the target that the autopilot adds to the plan (wind):
+    (tau/m) (b3_measured(t) - b3_planned(t - LEAN_LAG_S)) . n, low-passed over LEAN_TAU_S. The
+    caller passes the plan's sample LEAN_LAG_S before the measurement."""
 
     def __init__(self, target: Target, mass_kg: float):
         self._n = across_unit(target)
