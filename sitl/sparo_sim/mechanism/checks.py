@@ -169,3 +169,129 @@ def opening(p: MechanismParams = MechanismParams(), diameter_m: float = 0.02,
         if d.time - t0 > t_d_s and max(w[1] for w in window) - min(w[1] for w in window) < math.radians(1.0):
             return Opening(not math.isnan(t_open), peak, yaw_open, yaw, t_open, float(d.time) - t0)
     return Opening(not math.isnan(t_open), peak, yaw_open, float(d.qpos[yaw_adr]), t_open, math.nan)
+
+
+PERCH_TIP_OFFSET_M = 0.18     # palm 18 cm above the vehicle's centre (missions/branch.yaml r_tip)
+VEHICLE_INERTIA_KG_M2 = (0.025, 0.025, 0.045)
+PAYLOAD_DROP_M = 0.10         # a payload hangs this far below the centre (adds to roll/pitch inertia)
+
+
+@dataclass(frozen=True)
+class Perch:
+    success: bool
+    reason: str              # "" | not_triggered | closed_empty | slipped | struck
+    triggered: bool
+    closure: float           # how far the claws closed
+    peak_claw_force_n: float  # largest normal force of the claws on the target (the snap's impact)
+    peak_hang_force_n: float  # largest once the thrust is off (the swing under the target)
+    slip_after_closure_s: float = math.nan  # when the target left the pocket, from the closure
+
+
+def perch(p: MechanismParams = MechanismParams(), mass_kg: float = 2.3, angle_deg: float = 0.0,
+          diameter_m: float = 0.02, speed_m_s: float = 0.3, offset_m: float = 0.0, section: str = "round",
+          tilt_deg: float | None = None, vehicle_mass_kg: float = 2.3, hold_s: float = 1.5) -> Perch:
+    """Fly the vehicle with the gripper into a fixed target and hang it there (paper Fig. 9).
+
+    The vehicle is a free body of ``mass_kg`` (its own 2.3 kg less the gripper's parts, plus a payload
+    hung 10 cm below its centre for masses above ``vehicle_mass_kg``), tilted by ``tilt_deg`` towards
+    the target (default: the approach angle, the gripper facing along its path, as the planner's
+    trajectories arrive), moving at ``speed_m_s`` at ``angle_deg`` from the vertical in the plane
+    across the target (0: straight up from below, 90: sideways), the palm's path passing ``offset_m``
+    beside the point where the target would rest on the protrusions. Until the sear lets go a
+    position loop keeps it on that path (the mission's tracking); from then on it flies open-loop as
+    the mission at contact: thrust = weight along body z, the attitude held; 0.15 s after closure the
+    thrust ramps to zero over 0.5 s and the vehicle swings under the target and hangs. Success: the
+    target still in the claws' pocket after ``hold_s``, nothing but the gripper having touched it."""
+    import mujoco
+
+    hs = _half_side(section, diameter_m)
+    gripper_mass = p.base_mass_kg + p.holder_mass_kg + 2 * p.n_claws_per_side * p.claw_mass_kg \
+        + p.carriage_mass_kg + p.plate_mass_kg
+    payload = max(0.0, mass_kg - vehicle_mass_kg)
+    body_mass = mass_kg - gripper_mass - payload
+    # payload as a point mass below the centre: parallel-axis terms, the common centre moves down
+    drop = PAYLOAD_DROP_M * payload / (body_mass + payload) if payload > 0 else 0.0
+    ixx = VEHICLE_INERTIA_KG_M2[0] + payload * (PAYLOAD_DROP_M - drop) ** 2 + body_mass * drop ** 2
+    inertia = (ixx, ixx, VEHICLE_INERTIA_KG_M2[2])
+    th = math.radians(angle_deg)
+    tilt = th if tilt_deg is None else math.radians(tilt_deg)
+    dvec = np.array([0.0, math.sin(th), math.cos(th)])       # direction of travel (world y east, z up)
+    nvec = np.array([0.0, math.cos(th), -math.sin(th)])
+    R0 = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(tilt), math.sin(tilt)],
+                   [0.0, -math.sin(tilt), math.cos(tilt)]])  # body z tilted towards +y by ``tilt``
+    target_c = np.array([0.0, 0.0, 3.0])
+    rest = R0 @ np.array([0.0, 0.0, p.plate_height_m + hs])  # target centre from the palm when resting
+    lead = 0.10 + hs
+    start = target_c - rest + offset_m * nvec - lead * dvec
+    sim = MechanismSim(p, mount="free", mount_mass_kg=body_mass + payload, mount_inertia_kg_m2=inertia,
+                       mount_offset_m=PERCH_TIP_OFFSET_M + drop, target_diameter_m=diameter_m,
+                       target_section=section, target_center_m=tuple(target_c), gravity=True)
+    m, d = sim.model, sim.data
+    jq = m.jnt_qposadr[m.joint("vehicle").id]
+    jv = m.jnt_dofadr[m.joint("vehicle").id]
+    d.qpos[jq:jq + 3] = start
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R0.flatten())
+    d.qpos[jq + 3:jq + 7] = quat
+    d.qvel[jv:jv + 3] = speed_m_s * dvec
+    mujoco.mj_forward(m, d)
+    base = m.body("base").id
+    vehicle_geom = m.geom("vehicle").id
+    total_mass = float(m.body_subtreemass[base])
+    up_ref = R0[:, 2]
+    t_end_approach = (lead + 0.05) / max(speed_m_s, 0.05) + 0.3
+    struck = False
+    peak = hang = 0.0
+    t_closed = t_slip = math.nan
+
+    def in_pocket() -> bool:  # the target's centre, in the palm frame, still inside the claws
+        local = d.xmat[base].reshape(3, 3).T @ (target_c - d.xpos[base])
+        return abs(local[1]) < p.palm_half_width_m and -0.01 < local[2] < p.claw_height_m + hs + 0.01
+
+    while True:
+        R = d.xmat[base].reshape(3, 3)
+        up = R[:, 2]
+        com = d.subtree_com[base]
+        t = float(d.time)
+        if math.isnan(sim.t_released_s):
+            # tracking the approach line (position + velocity feed-forward), weight compensated
+            ref = start + speed_m_s * t * dvec
+            pos = d.qpos[jq:jq + 3]
+            force = total_mass * (GRAVITY_M_S2 * np.array([0.0, 0.0, 1.0]) + 100.0 * (ref - pos)
+                                  + 20.0 * (speed_m_s * dvec - d.qvel[jv:jv + 3]))
+        else:
+            thrust = total_mass * GRAVITY_M_S2
+            if not math.isnan(t_closed):
+                thrust *= max(0.0, 1.0 - max(0.0, t - t_closed - 0.15) / 0.5)
+            force = thrust * up
+        # attitude: held at the approach tilt until closure, then level (the mission's confirm); the
+        # rotors' torque authority shrinks with the thrust (3 N m at hover thrust)
+        err = np.cross(up, up_ref if math.isnan(t_closed) else np.array([0.0, 0.0, 1.0]))
+        w_world = R @ d.qvel[jv + 3:jv + 6]
+        limit = 3.0 * min(1.0, float(np.linalg.norm(force)) / (total_mass * GRAVITY_M_S2))
+        torque = np.clip(8.0 * err - 0.8 * w_world, -limit, limit)
+        d.xfrc_applied[base, :3] = force
+        d.xfrc_applied[base, 3:] = torque + np.cross(com - d.xpos[base], force)
+        sim.step()
+        if not struck:
+            for i in range(d.ncon):
+                if vehicle_geom in (d.contact[i].geom1, d.contact[i].geom2):
+                    struck = True
+        claw_force = sim.contact_forces()[1]
+        peak = max(peak, claw_force)
+        if not math.isnan(t_closed) and d.time > t_closed + 0.65:
+            hang = max(hang, claw_force)
+        if not math.isnan(t_closed) and math.isnan(t_slip) and not in_pocket():
+            t_slip = float(d.time) - t_closed
+        if math.isnan(t_closed) and not math.isnan(sim.t_released_s) and d.time - sim.t_released_s > 0.1:
+            t_closed = float(d.time)
+        if math.isnan(sim.t_released_s) and d.time > t_end_approach:
+            return Perch(False, "struck" if struck else "not_triggered", False, sim.closure, peak, hang)
+        if not math.isnan(t_closed) and d.time > t_closed + 0.65 + hold_s:
+            break
+    if struck:
+        return Perch(False, "struck", True, sim.closure, peak, hang, t_slip)
+    if not in_pocket():
+        return Perch(False, "slipped" if sim.closure > 0.5 else "closed_empty", True, sim.closure, peak, hang,
+                     t_slip)
+    return Perch(True, "", True, sim.closure, peak, hang, t_slip)
