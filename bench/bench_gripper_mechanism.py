@@ -232,7 +232,7 @@ def render(out: dict, diameters) -> str:
     tp = out["perch_throughput"]
     L.append(f"Throughput: {tp['perches']} perches in {tp['wall_s']:.1f} s wall, {tp['cpu_s']:.1f} s CPU, on one "
              f"process = {tp['perches_per_s']:.2f} perches/s wall, **{tp['perches_per_cpu_s']:.2f} perches per CPU "
-             f"second** (0.5 ms steps, ~2-3 s simulated each, with the per-step Python for the sear, the detents "
+             f"second** (1 ms steps, ~2-3 s simulated each, with the per-step Python for the sear, the detents "
              f"and the vehicle's forces); a payload test {out['payload_wall_s_per_test']:.2f} s wall. Whole "
              f"benchmark {out['wall_s']:.0f} s wall.\n")
     return "\n".join(L) + "\n"

@@ -43,13 +43,23 @@ def activation_force(p: MechanismParams = MechanismParams(), diameter_m: float =
     return {"released": False, "force_n": math.nan, "peak_force_n": peak, "press_m": sim.plate_press_m}
 
 
-def closure_time(p: MechanismParams = MechanismParams(), t_max_s: float = 0.3) -> float:
-    """Seconds from the sear letting go to the claws at the interlock, nothing in their way."""
-    sim = MechanismSim(p, target_diameter_m=0.02, target_center_m=(0.0, 0.0, 1.0))
-    sim.release_sear()
-    while sim.data.time < t_max_s and math.isnan(sim.t_closed_s):
+def closure_time(p: MechanismParams = MechanismParams(), press_speed_m_s: float = 0.3,
+                 diameter_m: float = 0.01, t_max_s: float = 0.3) -> float:
+    """Seconds from the first touch on the protrusions to the claws at the interlock ("closes upon
+    impact within 45 ms"): a thin target driven onto the palm at the planner's 0.3 m/s contact speed
+    (the press to the sear depth is part of it), then held at the protrusions' full travel."""
+    r = diameter_m / 2.0
+    gap = 0.001
+    sim = MechanismSim(p, target_joint="slide", target_diameter_m=diameter_m,
+                       target_center_m=(0.0, 0.0, p.plate_height_m + r + gap))
+    d = sim.data
+    t_touch = math.nan
+    while d.time < t_max_s and math.isnan(sim.t_closed_s):
+        d.ctrl[0] = -min(press_speed_m_s * d.time, gap + p.plate_height_m - 0.001)
         sim.step()
-    return sim.t_closed_s - sim.t_released_s
+        if math.isnan(t_touch) and sim.contact_forces()[0] > 0.0:
+            t_touch = float(d.time)
+    return sim.t_closed_s - t_touch
 
 
 def closure_force(p: MechanismParams = MechanismParams(), diameter_m: float = 0.04, section: str = "round",

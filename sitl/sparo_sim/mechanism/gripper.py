@@ -20,6 +20,9 @@ from sparo_sim.mechanism.mjcf import build_mjcf
 from sparo_sim.mechanism.params import MechanismParams
 
 
+CLOSED_CLAW_ANGLE_RAD = 0.01   # claws within this of the interlock: closed
+
+
 class MechanismSim:
     """The gripper on a rig. ``closure`` in [0, 1]: 0 open, 1 claws at the interlock."""
 
@@ -140,8 +143,8 @@ class MechanismSim:
             self.t_closed_s = math.nan
             self._left_open = False
         elif not self.latched:
-            if math.isnan(self.t_closed_s) and self.carriage_m <= p.s_lock_m + 1e-4:
-                self.t_closed_s = t
+            if math.isnan(self.t_closed_s) and self.claw_angle_rad <= CLOSED_CLAW_ANGLE_RAD:
+                self.t_closed_s = t  # the claws at the interlock (the carriage may still ring at its stop)
             if self.carriage_m < p.s_open_m - 0.25 * p.carriage_travel_m:
                 self._left_open = True  # the sear can catch the carriage again once it comes back
             if self._left_open and self.carriage_m >= p.s_open_m - 2e-4 and press < p.sear_depth_m:

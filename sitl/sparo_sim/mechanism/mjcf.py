@@ -89,7 +89,7 @@ def build_mjcf(p: MechanismParams, *, mount: str = "fixed", mount_mass_kg: float
                             f'mass="{p.claw_mass_kg / (len(pts) - 1):.6f}" rgba="0.2 0.5 0.9 1"/>')
             claws.append(
                 f'<body name="{name}" pos="{x:.5f} {sgn * p.palm_half_width_m:.5f} 0">'
-                f'<joint name="{name}" type="hinge" axis="{-sgn} 0 0" range="-0.01 {p.claw_open_angle_rad + 0.05:.5f}" '
+                f'<joint name="{name}" type="hinge" axis="{-sgn} 0 0" range="-0.1 {p.claw_open_angle_rad + 0.05:.5f}" '
                 f'limited="true" damping="{p.joint_damping_nm_s}" armature="1e-6"/>'
                 + "".join(segs) + "</body>")
             eqs.append(f'<joint joint1="{name}" joint2="carriage" polycoef="{a2[0]:.8f} 0 {a2[1]:.6f} 0 0" '
@@ -157,7 +157,7 @@ def build_mjcf(p: MechanismParams, *, mount: str = "fixed", mount_mass_kg: float
         <body name="plate" pos="0 0 0">
           <joint name="plate" type="slide" axis="0 0 -1" range="0 {p.plate_height_m:.5f}"
                  stiffness="{p.plate_stiffness_n_per_m}" springref="{-p.plate_preload_m}" damping="0.2"
-                 solreffriction="0.0005 1" armature="0.01"/>
+                 solreffriction="0.002 1" solimpfriction="0.99 0.999 0.001" armature="0.05"/>
           <geom name="plate" type="box" size="0.045 {p.plate_half_width_m} 0.003"
                 pos="0 0 {p.plate_height_m - 0.003:.5f}" {grip_contact} friction="{f} 0.005 0.0001"
                 mass="{p.plate_mass_kg}" rgba="0.9 0.2 0.2 1"/>

@@ -35,10 +35,10 @@ class MechanismParams:
     # -- springs (paper II-A) -------------------------------------------------------------
     n_springs: int = 3
     spring_stiffness_n_per_m: float = 250.0        # k_s, each
-    spring_preload_m: float = 0.01665              # CALIBRATED (closure time): extension when closed
+    spring_preload_m: float = 0.04429             # CALIBRATED (closure time): extension when closed
     # -- linkage ----------------------------------------------------------------------------
     carriage_travel_m: float = 0.035               # S - s_lock, geometry estimate (spring stroke)
-    toggle_offset_m: float = 0.00305               # CALIBRATED (6 kg payload): s_lock, toggle short of centre
+    toggle_offset_m: float = 0.01443               # CALIBRATED (6 kg payload): s_lock, toggle short of centre
     claw_open_angle_rad: float = math.radians(60.0)  # theta_open, geometry estimate (Fig. 2a)
     # -- claws (paper II: eight, inward-curved, opposite pairs, interlocking tips) -----------
     n_claws_per_side: int = 4
@@ -53,7 +53,7 @@ class MechanismParams:
     plate_height_m: float = 0.010                  # stand this far above the palm
     plate_stiffness_n_per_m: float = 1000.0        # return spring, geometry estimate
     plate_preload_m: float = 0.002
-    sear_depth_m: float = 0.00604                  # CALIBRATED (activation force): travel that frees the sear
+    sear_depth_m: float = 0.00553                  # CALIBRATED (activation force): travel that frees the sear
     sear_friction_coeff: float = 0.10              # PET-G sear on a greased steel pin, estimate
     sear_lever_ratio: float = 0.25                 # spring load reaching the sear through its lever
     # -- opening (paper II-B, eqs. 1-2) -----------------------------------------------------
@@ -72,7 +72,7 @@ class MechanismParams:
     # -- contact ----------------------------------------------------------------------------
     friction_coeff: float = 0.4                    # PET-G on aluminium / wood / PVC, estimate
     joint_damping_nm_s: float = 0.0005             # claw hinges
-    timestep_s: float = 0.0005
+    timestep_s: float = 0.001                      # 1 ms: closure time, payload and torques agree with 0.25 ms
 
     def with_springs(self, n: int) -> "MechanismParams":
         return replace(self, n_springs=int(n))
