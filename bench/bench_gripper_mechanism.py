@@ -75,7 +75,7 @@ def main() -> int:
     for n in (1, 2, 3):
         q = p.with_springs(n)
         act = checks.activation_force(q)
-        springs[n] = {"activation_force_n": float(act["force_n"]), "closure_time_s": checks.closure_time(q),
+        springs[str(n)] = {"activation_force_n": float(act["force_n"]), "closure_time_s": checks.closure_time(q),
                       "closure_force": {f"{d:g}": checks.closure_force(q, diameter_m=d) for d in (0.05, 0.065, 0.08)}}
     out["springs"] = springs
     out["activation_off_protrusions"] = checks.activation_force(p, lateral_offset_m=0.045)
@@ -129,9 +129,39 @@ def _fmt_payload(h: dict) -> str:
     return s + ("+" if not h["escaped"] else "")
 
 
+def limit_text(env: dict) -> str:
+    """What ends the 3.3 kg envelope, from the perches themselves: when the target left the claws
+    (from the closure) and the largest claw load while hanging, beside the 2.3 kg perch at that angle."""
+    lines = []
+    for d in ENVELOPE_DIAMETERS_M:
+        heavy = env.get(f"3.3:{d:g}", [])
+        light = {r["angle_deg"]: r for r in env.get(f"2.3:{d:g}", [])}
+        fails = [r for r in sorted(heavy, key=lambda r: r["angle_deg"]) if not r["success"]]
+        if not fails:
+            continue
+        parts = []
+        for r in fails:
+            t = r["slip_after_closure_s"]
+            other = light.get(r["angle_deg"])
+            load = (f"claw load while hanging up to {r['peak_hang_force_n']:.0f} N" if r["peak_hang_force_n"] > 0
+                    else "before the thrust was off")
+            parts.append(f"{r['angle_deg']} deg: {r['reason']} {t:.2f} s after closure, {load}"
+                         + (f" (2.3 kg: {'held' if other['success'] else other['reason']}, up to "
+                            f"{other['peak_hang_force_n']:.0f} N)" if other else ""))
+        lines.append(f"- {d * 100:g} cm: " + "; ".join(parts))
+    return ("What limits the 3.3 kg approach angle in the mechanism: not the trigger (every perch triggered "
+            "and closed) but the hold afterwards. The claws let the target go either while the tilted vehicle "
+            "is being levelled with the thrust still on (~0.2 s after closure, at steep angles: thrust and "
+            "attitude torque load the claws across their closing direction, not along it, where the toggle "
+            "locks) or in the swing down to hanging (later, at moderate angles: the swing's centripetal pull "
+            "adds to the weight). Both loads grow with the mass and with the approach tilt, while what the closed claws "
+            "hold is fixed by the springs through the toggle; the 1 kg payload meets that limit at a smaller "
+            "angle.\n\n" + "\n".join(lines) + "\n")
+
+
 def render(out: dict, diameters) -> str:
     p = MechanismParams(**out["params"])
-    s3, s1 = out["springs"][3], out["springs"][1]
+    s3, s2, s1 = out["springs"]["3"], out["springs"]["2"], out["springs"]["1"]
     pay3 = out["payload"]["3:round"]
     thin = max(pay3[f"{d:g}"]["payload_kg"] for d in diameters if d <= 0.04)
     first_nt = next((d for d in diameters if not pay3[f"{d:g}"]["triggered"]), None)
@@ -158,14 +188,14 @@ def render(out: dict, diameters) -> str:
     L.append("| check | paper | simulation | the mechanism's reason where they differ |")
     L.append("|---|---|---|---|")
     L.append(f"| activation force on A (3 springs) | 9 N | {s3['activation_force_n']:.1f} N (calibrated); 2 springs "
-             f"{out['springs'][2]['activation_force_n']:.1f} N, 1 spring {s1['activation_force_n']:.1f} N | "
+             f"{s2['activation_force_n']:.1f} N, 1 spring {s1['activation_force_n']:.1f} N | "
              f"the protrusion's return spring to the sear depth plus the friction of the spring-loaded sear "
              f"(so fewer springs trigger more lightly) |")
     off = out["activation_off_protrusions"]
     L.append(f"| a press on the palm beside the protrusions | no closure | "
              f"{'no closure' if not off['released'] else 'closed'} | |")
     L.append(f"| closure time (3 springs, free) | 44 ms | {s3['closure_time_s'] * 1000:.1f} ms (calibrated); 2 springs "
-             f"{out['springs'][2]['closure_time_s'] * 1000:.1f} ms, 1 spring {s1['closure_time_s'] * 1000:.1f} ms | "
+             f"{s2['closure_time_s'] * 1000:.1f} ms, 1 spring {s1['closure_time_s'] * 1000:.1f} ms | "
              f"spring force against the claws' and carriage's inertia through the toggle |")
     L.append(f"| peak closure force (3 springs) | 7 N | impact peak {cf['0.05']['peak_n']:.0f} / {cf['0.065']['peak_n']:.0f} / "
              f"{cf['0.08']['peak_n']:.0f} N, settled squeeze {cf['0.05']['settled_n']:.1f} / {cf['0.065']['settled_n']:.1f} / "
@@ -223,12 +253,7 @@ def render(out: dict, diameters) -> str:
         L.append(f"| {mass} kg, {float(d) * 100:g} cm | " + " | ".join(
             "ok" if r["success"] else r["reason"] for r in sorted(rows, key=lambda r: r["angle_deg"])) + " |")
     L.append("")
-    L.append("What limits the 3.3 kg approach angle in the mechanism: the perches fail by *slipping* "
-             "(`slip_after_closure_s` in the json: ~0.2-0.65 s after the closure, as the thrust goes and the "
-             "vehicle swings from its tilted approach to hanging under the target), not at the trigger: the swing "
-             "loads the closed claws with the vehicle's weight plus its centripetal pull, along and across the claws, "
-             "and that load grows with the mass and the starting tilt while the toggle's lock (set by the springs) "
-             "does not. The heavier vehicle reaches the claws' capacity at a smaller angle.\n")
+    L.append(limit_text(env))
     tp = out["perch_throughput"]
     L.append(f"Throughput: {tp['perches']} perches in {tp['wall_s']:.1f} s wall, {tp['cpu_s']:.1f} s CPU, on one "
              f"process = {tp['perches_per_s']:.2f} perches/s wall, **{tp['perches_per_cpu_s']:.2f} perches per CPU "

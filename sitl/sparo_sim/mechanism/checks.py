@@ -289,7 +289,7 @@ def perch(p: MechanismParams = MechanismParams(), mass_kg: float = 2.3, angle_de
                     struck = True
         claw_force = sim.contact_forces()[1]
         peak = max(peak, claw_force)
-        if not math.isnan(t_closed) and d.time > t_closed + 0.65:
+        if not math.isnan(t_closed) and d.time > t_closed + 0.65 and math.isnan(t_slip):
             hang = max(hang, claw_force)
         if not math.isnan(t_closed) and math.isnan(t_slip) and not in_pocket():
             t_slip = float(d.time) - t_closed
