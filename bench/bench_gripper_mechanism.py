@@ -163,7 +163,7 @@ def render(out: dict, diameters) -> str:
     p = MechanismParams(**out["params"])
     s3, s2, s1 = out["springs"]["3"], out["springs"]["2"], out["springs"]["1"]
     pay3 = out["payload"]["3:round"]
-    thin = max(pay3[f"{d:g}"]["payload_kg"] for d in diameters if d <= 0.04)
+    thin = [pay3[f"{d:g}"]["payload_kg"] for d in diameters if d <= 0.04]
     first_nt = next((d for d in diameters if not pay3[f"{d:g}"]["triggered"]), None)
     o2, o1 = out["opening"]["mu=2"], out["opening"]["mu=1"]
     short = out["opening_torque_short"]
@@ -194,7 +194,7 @@ def render(out: dict, diameters) -> str:
     off = out["activation_off_protrusions"]
     L.append(f"| a press on the palm beside the protrusions | no closure | "
              f"{'no closure' if not off['released'] else 'closed'} | |")
-    L.append(f"| closure time (3 springs, free) | 44 ms | {s3['closure_time_s'] * 1000:.1f} ms (calibrated); 2 springs "
+    L.append(f"| closure time (3 springs; touch to closed at 0.3 m/s) | 44 ms | {s3['closure_time_s'] * 1000:.1f} ms (calibrated); 2 springs "
              f"{s2['closure_time_s'] * 1000:.1f} ms, 1 spring {s1['closure_time_s'] * 1000:.1f} ms | "
              f"spring force against the claws' and carriage's inertia through the toggle |")
     L.append(f"| peak closure force (3 springs) | 7 N | impact peak {cf['0.05']['peak_n']:.0f} / {cf['0.065']['peak_n']:.0f} / "
@@ -202,7 +202,8 @@ def render(out: dict, diameters) -> str:
              f"{cf['0.08']['settled_n']:.1f} N on 5 / 6.5 / 8 cm | rigid claws on a rigid sensor: the impact peak "
              f"is set by MuJoCo's contact stiffness (PET-G claws and the HEX-E sensor are compliant and filter it); "
              f"the settled squeeze is the springs through the toggle, which multiplies them near closed |")
-    L.append(f"| max payload (3 springs, thin round) | 6 kg | {thin:.1f} kg (calibrated at 2 cm) | |")
+    L.append(f"| max payload (3 springs, thin round) | 6 kg | {pay3['0.02']['payload_kg']:.1f} kg at 2 cm (calibrated); "
+             f"{min(thin):.1f}-{max(thin):.1f} kg on 0.5-4 cm | |")
     L.append(f"| payload with 1 / 2 springs (2 cm round) | 1 spring poor | "
              f"{out['payload']['1:round']['0.02']['payload_kg']:.1f} / {out['payload']['2:round']['0.02']['payload_kg']:.1f} kg | "
              f"the toggle's lock is proportional to the spring force that holds it closed |")

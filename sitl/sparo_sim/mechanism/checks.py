@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from sparo_sim.mechanism.gripper import MechanismSim
@@ -212,8 +213,6 @@ def perch(p: MechanismParams = MechanismParams(), mass_kg: float = 2.3, angle_de
     the mission at contact: thrust = weight along body z, the attitude held; 0.15 s after closure the
     thrust ramps to zero over 0.5 s and the vehicle swings under the target and hangs. Success: the
     target still in the claws' pocket after ``hold_s``, nothing but the gripper having touched it."""
-    import mujoco
-
     hs = _half_side(section, diameter_m)
     gripper_mass = p.base_mass_kg + p.holder_mass_kg + 2 * p.n_claws_per_side * p.claw_mass_kg \
         + p.carriage_mass_kg + p.plate_mass_kg
@@ -281,7 +280,8 @@ def perch(p: MechanismParams = MechanismParams(), mass_kg: float = 2.3, angle_de
         limit = 3.0 * min(1.0, float(np.linalg.norm(force)) / (total_mass * GRAVITY_M_S2))
         torque = np.clip(8.0 * err - 0.8 * w_world, -limit, limit)
         d.xfrc_applied[base, :3] = force
-        d.xfrc_applied[base, 3:] = torque + np.cross(com - d.xpos[base], force)
+        # xfrc_applied acts at the base's own centre: move the force to the vehicle's centre of mass
+        d.xfrc_applied[base, 3:] = torque + np.cross(com - d.xipos[base], force)
         sim.step()
         if not struck:
             for i in range(d.ncon):

@@ -27,7 +27,6 @@ class MechanismSim:
     """The gripper on a rig. ``closure`` in [0, 1]: 0 open, 1 claws at the interlock."""
 
     def __init__(self, params: MechanismParams = MechanismParams(), **rig) -> None:
-        mujoco.set_mju_user_warning(None) if hasattr(mujoco, "set_mju_user_warning") else None
         self.params = params
         self.rig = rig
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(params, **rig))

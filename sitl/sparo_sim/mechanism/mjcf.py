@@ -35,14 +35,9 @@ def claw_points(p: MechanismParams) -> list[tuple[float, float]]:
     pts = []
     for k in range(p.claw_segments):
         t = 0.5 * math.pi * k / (p.claw_segments - 1)
-        pts.append((a * math.cos(t) - a, h * math.sin(t) - 0.0))
+        pts.append((a * math.cos(t) - a, h * math.sin(t)))
     pts.append((-a - p.tip_overlap_m, h))
     return pts
-
-
-def _claw_inertia_pos(pts) -> tuple[float, float]:
-    n = len(pts)
-    return sum(y for y, _ in pts) / n, sum(z for _, z in pts) / n
 
 
 def build_mjcf(p: MechanismParams, *, mount: str = "fixed", mount_mass_kg: float = 0.0,
@@ -70,7 +65,6 @@ def build_mjcf(p: MechanismParams, *, mount: str = "fixed", mount_mass_kg: float
         target_center_m = (0.0, 0.0, p.plate_height_m + half_side)
     a2 = p.toggle_coefficients()
     pts = claw_points(p)
-    cy, cz = _claw_inertia_pos(pts)
     g = "0 0 -9.81" if gravity else "0 0 0"
     f = p.friction_coeff
     grip_contact = 'contype="1" conaffinity="2" condim="3"'
