@@ -19,6 +19,7 @@ import json
 import math
 import os
 import platform
+import random
 import subprocess
 import sys
 import time
@@ -60,6 +61,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calibrate", action="store_true", help="fit the three calibrated numbers first")
     ap.add_argument("--quick", action="store_true", help="fewer diameters and angles")
+    ap.add_argument("--reps", type=int, default=4,
+                    help="drawn perches per envelope cell (offset +-2 cm, speed 0.2-0.6 m/s; seeded)")
     args = ap.parse_args()
     p = MechanismParams()
     if args.calibrate:
@@ -109,8 +112,24 @@ def main() -> int:
                 rows.append({"angle_deg": a, **asdict(r)})
                 n_perch += 1
             env[f"{mass:g}:{d:g}"] = rows
+    drawn = {}
+    for mass in (2.3, 3.3):
+        for d in ENVELOPE_DIAMETERS_M:
+            cells = []
+            for a in angles:
+                results = []
+                for rep in range(args.reps):  # the sweep's tracking error and contact speeds
+                    rng = random.Random(f"sparo-mechanism:{mass}:{d}:{a}:{rep}")
+                    off, v = rng.uniform(-0.02, 0.02), rng.uniform(0.2, 0.6)
+                    results.append(checks.perch(p, mass_kg=mass, angle_deg=a, diameter_m=d, speed_m_s=v,
+                                                offset_m=off))
+                    n_perch += 1
+                cells.append({"angle_deg": a, "n": len(results), "ok": sum(r.success for r in results),
+                              "reasons": sorted({r.reason for r in results if not r.success})})
+            drawn[f"{mass:g}:{d:g}"] = cells
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out["envelope"] = env
+    out["envelope_drawn"] = drawn
     out["perch_throughput"] = {"perches": n_perch, "wall_s": wall, "cpu_s": cpu, "perches_per_s": n_perch / wall,
                                "perches_per_cpu_s": n_perch / cpu, "processes": 1}
     out["wall_s"] = time.perf_counter() - t_all
@@ -231,8 +250,22 @@ def render(out: dict, diameters) -> str:
              f"{math.degrees(short['stall_yaw_rad']):.0f} deg, claws **not** open | the stall detection cannot "
              f"tell a rotor-torque stall from the open end: a vehicle with less yaw authority than the opening "
              f"torque is told 'open' while closed |")
-    L.append(f"| Fig. 9: 2.3 kg, thin cables | up to 90 deg | {env_cell(2.3)} | see below |")
-    L.append(f"| Fig. 9: 3.3 kg, thin cables | about 42 deg | {env_cell(3.3)} | see below |")
+    drawn = out.get("envelope_drawn", {})
+    def drawn_cell(mass):
+        parts = []
+        for d in ENVELOPE_DIAMETERS_M:
+            cells = drawn.get(f"{mass:g}:{d:g}")
+            if not cells:
+                continue
+            best = None
+            for c in sorted(cells, key=lambda c: c["angle_deg"]):
+                if 2 * c["ok"] < c["n"]:
+                    break
+                best = c["angle_deg"]
+            parts.append(f"{d * 100:g} cm: {best if best is not None else '-'} deg")
+        return ("; drawn offsets and speeds (>= half of a cell): " + "; ".join(parts)) if parts else ""
+    L.append(f"| Fig. 9: 2.3 kg, thin cables | up to 90 deg | nominal {env_cell(2.3)}{drawn_cell(2.3)} | see below |")
+    L.append(f"| Fig. 9: 3.3 kg, thin cables | about 42 deg | nominal {env_cell(3.3)}{drawn_cell(3.3)} | see below |")
     L.append("")
     L.append("## Payload capacity vs diameter (Fig. 8a/b) [kg]\n")
     L.append("Pulled out along the gripper's axis after a 15 N press; `+`: held the 100 N ramp's end.\n")
@@ -254,6 +287,17 @@ def render(out: dict, diameters) -> str:
         L.append(f"| {mass} kg, {float(d) * 100:g} cm | " + " | ".join(
             "ok" if r["success"] else r["reason"] for r in sorted(rows, key=lambda r: r["angle_deg"])) + " |")
     L.append("")
+    if drawn:
+        n = next(iter(drawn.values()))[0]["n"]
+        L.append(f"With the sweep's tracking error and contact speeds drawn per perch (offset +-2 cm, 0.2-0.6 m/s, "
+                 f"{n} per cell, seeded): perched / flown, and why the others failed.\n")
+        L.append("| mass, diameter | " + " | ".join(f"{c['angle_deg']}" for c in next(iter(drawn.values()))) + " |")
+        L.append("|---" * (1 + len(next(iter(drawn.values())))) + "|")
+        for key, cells in drawn.items():
+            mass, d = key.split(":")
+            L.append(f"| {mass} kg, {float(d) * 100:g} cm | " + " | ".join(
+                f"{c['ok']}/{c['n']}" + (f" ({', '.join(c['reasons'])})" if c["reasons"] else "") for c in cells) + " |")
+        L.append("")
     L.append(limit_text(env))
     tp = out["perch_throughput"]
     L.append(f"Throughput: {tp['perches']} perches in {tp['wall_s']:.1f} s wall, {tp['cpu_s']:.1f} s CPU, on one "
