@@ -5,7 +5,12 @@ assembles the gradient, the constraint Jacobian (block rows [.. J_z(k) J_y(k) ..
 block-diagonal Hessian of the Lagrangian over the N stages: the solver builds in ~0.3 s instead of
 ~1.8 s for CasADi's flat symbolic Hessian, with identical iterates. With a compile directory the
 stage derivatives (and the 100 Hz sampler's step and tip/thrust outputs) come from one C library
-compiled and cached by codegen.py.
+compiled and cached by codegen.py, and so do f and g themselves (`nlp_compiled`).
+
+`fatrop_functions(sw)` gives the same derivatives in the signatures CasADi's FATROP interface asks
+for (it takes them through the solver's function cache): FATROP then runs on the compiled stage
+derivatives instead of CasADi's flat SX ones (no JIT: the flat Hessian of N = 40 stages took 5.6 min
+to compile here).
 """
 from __future__ import annotations
 
@@ -30,6 +35,8 @@ class StagewiseDerivatives:
     step: ca.Function          # model step, compiled when `library` is set
     tip_thrust: ca.Function    # (tip, thrust) of a state, compiled when `library` is set
     library: str | None        # the cached shared library, None: CasADi's SX virtual machine
+    nlp_compiled: dict | None = None   # {x, p, f, g} with f and g from the library (not differentiable
+                                       # by CasADi: only for solvers given every derivative)
 
 
 def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> StagewiseDerivatives:
@@ -66,12 +73,13 @@ def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> Sta
         # the derivative functions (where the time goes) are compiled; f and g stay SX so that CasADi
         # can still differentiate the NLP where it wants to (e.g. for lam_p)
         funcs = [dC, dCN, jG0, jG, jGN, hG0, hG, hGN]
-        library = compile_functions(funcs + [ocp.fun["step"], ocp.tip_thrust], compile_dir)
+        plain = [ocp.C, ocp.CN, ocp.G0, ocp.G, ocp.GN]
+        library = compile_functions(funcs + plain + [ocp.fun["step"], ocp.tip_thrust], compile_dir)
         dC, dCN, jG0, jG, jGN, hG0, hG, hGN = (ca.external(f.name(), library) for f in funcs)
+        compiled_fg = [ca.external(f.name(), library) for f in plain]
         # the 100 Hz sampler's integrator and outputs, from the same library
         step_fast = ca.external("step", library)
         tip_thrust_fast = ca.external("tip_thrust", library)
-    C_f, CN_f, G0_f, G_f, GN_f = ocp.C, ocp.CN, ocp.G0, ocp.G, ocp.GN
 
     x = ca.MX.sym("x", ocp.n_w)
     p = ca.MX.sym("p", ocp.n_par)
@@ -111,15 +119,47 @@ def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> Sta
     Hk = hG.map(M)(Zm[:, 1:], Ym[:, 1:], Pm, D[:, 1:], ca.repmat(lam_f, 1, M), lk)
     HN = hGN(ZNm, p, lam_f, lN)
     hess = ca.diagcat(H0, *ca.horzsplit(Hk, NZ), HN)
-    # f and g for IPOPT's function evaluations, without the derivative outputs
-    f_only = ca.sum2(C_f.map(N)(Zm, ca.repmat(p, 1, N), D)) + CN_f(ZNm, p)
-    g_only = ca.vertcat(G0_f(Zm[:, 0], Ym[:, 0], p), ca.vec(G_f.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)),
-                        GN_f(ZNm, p))
+    def f_and_g(C_f, CN_f, G0_f, G_f, GN_f):
+        # f and g for the solver's function evaluations, without the derivative outputs
+        f_only = ca.sum2(C_f.map(N)(Zm, ca.repmat(p, 1, N), D)) + CN_f(ZNm, p)
+        g_only = ca.vertcat(G0_f(Zm[:, 0], Ym[:, 0], p), ca.vec(G_f.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)),
+                            GN_f(ZNm, p))
+        return {"x": x, "p": p, "f": f_only, "g": g_only}
+
     return StagewiseDerivatives(
-        nlp={"x": x, "p": p, "f": f_only, "g": g_only},
+        nlp=f_and_g(ocp.C, ocp.CN, ocp.G0, ocp.G, ocp.GN),
+        nlp_compiled=f_and_g(*compiled_fg) if library is not None else None,
         grad_f=ca.Function("nlp_grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
         jac_g=ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
         hess_lag=ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
                              ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
         step=step_fast, tip_thrust=tip_thrust_fast, library=library,
     )
+
+
+def fatrop_functions(sw: StagewiseDerivatives) -> dict[str, ca.Function]:
+    """The stage-wise derivatives in the signatures of CasADi's FATROP interface (its `cache` option):
+    nlp_grad_f(x, p) -> grad f; nlp_jac_g(x, p) -> (g, jac g); nlp_hess_l(x, p, lam_f, lam_g) ->
+    (grad of the Lagrangian, its full symmetric Hessian)."""
+    x, p = ca.MX.sym("x", sw.grad_f.size1_in(0)), ca.MX.sym("p", sw.grad_f.size1_in(1))
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", sw.hess_lag.size1_in(3))
+    _, grad = sw.grad_f(x, p)
+    g, jac = sw.jac_g(x, p)
+    upper = sw.hess_lag(x, p, lam_f, lam_g)
+    full = upper + upper.T - ca.diag(ca.diag(upper))
+    return {
+        "nlp_grad_f": ca.Function("nlp_grad_f", [x, p], [grad], ["x", "p"], ["grad_f_x"]),
+        "nlp_jac_g": ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+        "nlp_hess_l": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [lam_f * grad + ca.mtimes(jac.T, lam_g), full],
+                                  ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"]),
+    }
+
+
+def final_multiplier_function(nlp: dict) -> ca.Function:
+    """CasADi's nlp_grad (x, p, lam_f, lam_g) -> (f, g, grad_x, grad_p of the Lagrangian), which every
+    CasADi NLP solver evaluates once after a solve (multipliers of the bounds and of p), from the
+    differentiable SX stage functions: with it in the solver's cache the iterations can evaluate
+    f and g from the compiled library, which CasADi cannot differentiate."""
+    oracle = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+    return oracle.factory("nlp_grad", ["x", "p", "lam:f", "lam:g"], ["f", "g", "grad:gamma:x", "grad:gamma:p"],
+                          {"gamma": ["f", "g"]})

@@ -31,7 +31,7 @@ from ..mission.config import (
 )
 from ..trajectory import Trajectory, sample_times_s
 from .codegen import default_cache_dir
-from .derivatives import StagewiseDerivatives, stagewise_functions
+from .derivatives import StagewiseDerivatives, fatrop_functions, final_multiplier_function, stagewise_functions
 from .guess import initial_guess
 from .ocp import OcpOptions, PerchingOcp
 
@@ -167,8 +167,12 @@ class Planner:
                  tolerances: Tolerances | None = None, solver: str | None = None,
                  hessian: str = "exact", t_max_floor_s: float = 2.0, max_solve_time_s: float | None = None,
                  derivatives: str = "stagewise", compile_dir: str | None = "auto",
-                 ipopt_options: dict | None = None):
+                 ipopt_options: dict | None = None, warm_solver: str = "ipopt", warm_options: dict | None = None):
         t0 = time.perf_counter()
+        if warm_solver not in ("ipopt", "fatrop"):
+            raise ValueError(f"warm_solver must be 'ipopt' or 'fatrop', not {warm_solver!r}")
+        self.warm_solver_name = warm_solver
+        self._warm_user_options = dict(warm_options or {})
         self.vehicle, self.gripper, self.settings = vehicle, gripper, settings
         self.max_obstacles = int(max_obstacles)
         self.tol = tolerances or Tolerances()
@@ -198,13 +202,17 @@ class Planner:
         sw: StagewiseDerivatives | None = None
         if derivatives == "stagewise":
             sw = self._stagewise(compile_dir)
-            self._ipopt_nlp = sw.nlp
-            opts.update({"expand": False, "grad_f": sw.grad_f, "jac_g": sw.jac_g, "hess_lag": sw.hess_lag})
+            # f and g compiled too when they are; the final multipliers (nlp_grad, the one function
+            # CasADi would differentiate itself) come from the SX stage functions
+            self._ipopt_nlp = sw.nlp_compiled or sw.nlp
+            opts.update({"expand": False, "grad_f": sw.grad_f, "jac_g": sw.jac_g, "hess_lag": sw.hess_lag,
+                         "cache": {"nlp_grad": final_multiplier_function(sw.nlp)}})
         elif derivatives == "flat":
             self._ipopt_nlp = self.ocp.nlp
         else:
             raise ValueError(f"derivatives must be 'stagewise' or 'flat', not {derivatives!r}")
         self._ipopt_options = opts
+        self._stage_derivatives = sw
         self._warm_solver = None
         if self.solver_name == "ipopt":
             self._solver = ca.nlpsol("perching", "ipopt", self._ipopt_nlp, opts)
@@ -248,12 +256,20 @@ class Planner:
         "ipopt.max_iter": 150,
     }
 
+    # FATROP from a previous primal-dual point (measured: see bench/results/planner_replan.md)
+    WARM_FATROP_OPTIONS = {"mu_init": 1e-4, "tol": 1e-4, "max_iter": 150}
+
     def prepare_warm_start(self) -> None:
         """Build the warm-start solver now (about as long as the first build) instead of at the first replan."""
         if self._warm_solver is None:
             t0 = time.perf_counter()
-            self._warm_solver = ca.nlpsol("perching_warm", "ipopt", self._ipopt_nlp,
-                                          {**self._ipopt_options, **self.WARM_IPOPT_OPTIONS})
+            if self.warm_solver_name == "fatrop":
+                self._warm_solver = self._build_fatrop({**self.WARM_FATROP_OPTIONS, **self._warm_user_options},
+                                                       name="perching_warm")
+            else:
+                self._warm_solver = ca.nlpsol("perching_warm", "ipopt", self._ipopt_nlp,
+                                              {**self._ipopt_options, **self.WARM_IPOPT_OPTIONS,
+                                               **{f"ipopt.{k}": v for k, v in self._warm_user_options.items()}})
             self.build_time_s = getattr(self, "build_time_s", 0.0) + time.perf_counter() - t0
 
     def _stagewise(self, compile_dir) -> StagewiseDerivatives:
@@ -274,18 +290,26 @@ class Planner:
                                                     str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
         return stagewise_functions(self.ocp, None)
 
-    def _build_fatrop(self, extra: dict | None = None):
-        """FATROP (ships with CasADi): structure detected from the stage-wise ordering of ocp.py."""
+    def _build_fatrop(self, extra: dict | None = None, name: str = "perching"):
+        """FATROP (ships with CasADi): structure detected from the stage-wise ordering of ocp.py.
+
+        With stage-wise derivatives it gets them (compiled when they are) through CasADi's function
+        cache, as IPOPT does through its options; otherwise CasADi's flat SX derivatives."""
+        sw = self._stage_derivatives
+        nlp, own = self.ocp.nlp, {"expand": True}
+        if sw is not None:
+            nlp = sw.nlp_compiled or sw.nlp
+            own = {"expand": False, "cache": {**fatrop_functions(sw), "nlp_grad": final_multiplier_function(sw.nlp)}}
         opts = {
-            "expand": True,
+            **own,
             "print_time": False,
             "structure_detection": "auto",
             "equality": self.ocp.equality,
             "fatrop": {"print_level": 0, "max_iter": int(self.settings.max_iterations), "tol": 1e-6,
                        **(extra or {})},
         }
-        opts.update(self._fatrop_user_options or {})
-        return ca.nlpsol("perching", "fatrop", self.ocp.nlp, opts)
+        opts.update(getattr(self, "_fatrop_user_options", None) or {})
+        return ca.nlpsol(name, "fatrop", nlp, opts)
 
     # ------------------------------------------------------------------ public API
     def t_max_s(self, start: StartState, anchor_m) -> float:
@@ -414,9 +438,12 @@ class Planner:
             return None                # only a verified solution is worth starting from
         if anchor is not None and np.linalg.norm(np.asarray(prev.anchor_m) - anchor) > 1e-6:
             return None                # another anchor: nothing to reuse
-        if prev is None or prev.w_opt is None or prev.w_opt.size != self.ocp.n_w or not np.all(np.isfinite(prev.w_opt)):
+        if prev is None or prev.w_opt is None or not np.all(np.isfinite(prev.w_opt)):
             return None
-        X, U, T = self.ocp.unpack(prev.w_opt)
+        N_prev = self._nodes_of(prev)
+        if N_prev is None:
+            return None
+        X, U, T = self._unpack(prev.w_opt, N_prev)
         # where along the previous solution is the new start? (closest 100 Hz sample); a start that is not
         # on the previous trajectory (another anchor, a retry from elsewhere) gets the cold guess instead
         traj = prev.trajectory
@@ -427,7 +454,9 @@ class Planner:
             if d[i] > self.warm_start_radius_m or np.linalg.norm(traj.v[i] - x_init[7:10]) > 0.5:
                 return None
             t_r = float(traj.t[i])
-        if t_r <= 1e-9 or traj is None:
+        if N_prev != self.N and traj is None:
+            return None
+        if N_prev == self.N and (t_r <= 1e-9 or traj is None):
             X0 = X.copy()
             X0[0] = x_init
             return {"x0": self.ocp.pack(X0, U, float(np.clip(T, T_min, T_max))),
@@ -438,19 +467,59 @@ class Planner:
         t_nodes = t_r + np.linspace(0.0, T - t_r, self.N + 1)
         Xn = self._integrate_from_nodes(X, U, T, t_nodes)
         Xn[0] = x_init
-        h_old = T / self.N
-        idx = np.minimum((t_nodes[:-1] / h_old).astype(int), self.N - 1)
+        h_old = T / N_prev
+        idx = np.minimum((t_nodes[:-1] / h_old).astype(int), N_prev - 1)
         Un = U[idx]
         # time scaling: rates of change scale with the new interval length
         Un = Un * ((T - t_r) / T_new)
+        if N_prev != self.N:   # another horizon (a receding-horizon planner warm-started from the full plan)
+            lam_g, lam_x = self._resample_multipliers(prev, idx, (T_new / self.N) / h_old)
+            return {"x0": self.ocp.pack(Xn, Un, T_new), "lam_g0": lam_g, "lam_x0": lam_x}
         # multipliers: node-aligned reuse of the previous ones (same constraint layout, nearby solution);
         # measured: ~8 IPOPT iterations instead of ~25 with the primal alone
         return {"x0": self.ocp.pack(Xn, Un, T_new), "lam_g0": prev.lam_g, "lam_x0": prev.lam_x}
 
+    def _nodes_of(self, prev: PlanResult) -> int | None:
+        """N of the NLP a previous result came from (same stage layout, any horizon), None if foreign."""
+        NZ, NY = self.ocp.stage, self.ocp.stage - 4
+        N_prev, rest = divmod(prev.w_opt.size - NY, NZ)
+        ng = self.ocp.ng0 + self.ocp.ngN
+        if rest or N_prev < 2 or prev.lam_g is None or prev.lam_g.size != ng + (N_prev - 1) * self.ocp.ngk:
+            return None
+        return N_prev
+
+    def _unpack(self, w: np.ndarray, N: int):
+        """w of an N-interval NLP of this layout -> X (N+1, 16), U (N, 4), T."""
+        NZ = self.ocp.stage
+        body = w[: N * NZ].reshape(N, NZ)
+        X = np.vstack([body[:, :16], w[N * NZ: N * NZ + 16]])
+        return X, body[:, 17:].copy(), float(w[-1])
+
+    def _resample_multipliers(self, prev: PlanResult, old_stage: np.ndarray, h_ratio: float):
+        """Multipliers of an N_prev-interval solution on this N: new stage j takes those of the old stage
+        it lies in (old_stage[j]). The gaps' multipliers are the costates (independent of h); those of the
+        path constraints and control bounds carry a factor h (a cost integrated over an interval), so they
+        scale with h_new / h_old. Stage 0 and the end conditions are copied."""
+        ocp = self.ocp
+        ng0, ngk, NZ, NY = ocp.ng0, ocp.ngk, ocp.stage, ocp.stage - 4
+        N_prev = self._nodes_of(prev)
+        old_g = prev.lam_g
+        stage_k = old_g[ng0: ng0 + (N_prev - 1) * ngk].reshape(N_prev - 1, ngk)
+        pick = np.clip(old_stage[1:], 1, N_prev - 1) - 1
+        mid = stage_k[pick].copy()
+        mid[:, NY:] *= h_ratio                       # rows after the gap (17): path constraints
+        lam_g = np.concatenate([old_g[:ng0], mid.reshape(-1), old_g[ng0 + (N_prev - 1) * ngk:]])
+        old_x = prev.lam_x[: N_prev * NZ].reshape(N_prev, NZ)
+        lam_x = np.concatenate([(old_x[np.clip(old_stage, 0, N_prev - 1)] * h_ratio).reshape(-1),
+                                prev.lam_x[N_prev * NZ:]])
+        return lam_g, lam_x
+
     def _integrate_from_nodes(self, X: np.ndarray, U: np.ndarray, T_s: float, t: np.ndarray) -> np.ndarray:
-        """States at times t (in [0, T]): from node x_k, the NLP's integrator with u_k over tau = t - t_k."""
-        h = T_s / self.N
-        k = np.minimum(np.floor(t / h + 1e-9).astype(int), self.N - 1)
+        """States at times t (in [0, T]): from node x_k, the NLP's integrator with u_k over tau = t - t_k
+        (N = len(U): also for a solution of another horizon)."""
+        N = U.shape[0]
+        h = T_s / N
+        k = np.minimum(np.floor(t / h + 1e-9).astype(int), N - 1)
         tau = t - k * h
         n = t.size
         fmap = self._dense_map.get(n)
