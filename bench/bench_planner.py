@@ -129,6 +129,7 @@ def stats_of(rows, key_ok="ok", key_t="s", key_it="iterations"):
         "n": len(rows), "converged": len(ok), "convergence_rate": len(ok) / max(len(rows), 1),
         "s_median": pct(times, 50), "s_p95": pct(times, 95), "s_max": max(times) if times else math.nan,
         "iterations_median": pct([r[key_it] for r in ok], 50), "iterations_p95": pct([r[key_it] for r in ok], 95),
+        "cpu_s_median": pct([r["cpu_s"] for r in rows], 50), "cpu_s_p95": pct([r["cpu_s"] for r in rows], 95),
     }
 
 
@@ -178,10 +179,12 @@ def main(argv=None):
         line = f"{i:3d}"
         plans = {}
         for v in first_names:
+            c0 = time.process_time()
             res = firsts[v].solve(start, anchor_m=anchor, obstacles=obs)
+            cpu = time.process_time() - c0
             plans[v] = res
             first_rows[v].append({"i": i, "ok": res.ok, "status": res.status, "iterations": res.iterations,
-                                  "s": res.solve_time_s, "cost": res.cost, "duration_s": res.duration_s,
+                                  "s": res.solve_time_s, "cpu_s": cpu, "cost": res.cost, "duration_s": res.duration_s,
                                   "violations": list(res.violations)})
             line += f"  {v} {res.status[:6]} {res.iterations:3d} it {res.solve_time_s:.3f}s"
         ref = plans[reference]
@@ -191,9 +194,12 @@ def main(argv=None):
                 prev = ref
                 state = measured(ref.trajectory.sample(0.2 * ref.duration_s), rng, 0.02, 0.05)
                 for k in range(1 + args.chain):
+                    c0 = time.process_time()
                     res = replanners[v].replan(state, prev, obs)
+                    cpu = time.process_time() - c0
                     replan_rows[v].append({"i": i, "k": k, "ok": res.ok, "status": res.status,
-                                           "iterations": res.iterations, "s": res.solve_time_s, "cost": res.cost,
+                                           "iterations": res.iterations, "s": res.solve_time_s, "cpu_s": cpu,
+                                           "cost": res.cost,
                                            "warm_started": res.warm_started, "violations": list(res.violations),
                                            "message": res.message if not res.ok else ""})
                     if not res.ok or res.duration_s < 0.3:
@@ -214,6 +220,7 @@ def main(argv=None):
             per = [p["s"] / r["s"] for p, r in zip(first_rows["plain"], first_rows[v])]
             first[v]["speedup_vs_plain_of_medians"] = first["plain"]["s_median"] / first[v]["s_median"]
             first[v]["speedup_vs_plain_median_per_scenario"] = pct(per, 50)
+            first[v]["cpu_speedup_vs_plain_of_medians"] = first["plain"]["cpu_s_median"] / first[v]["cpu_s_median"]
     cold = cold_runs(args.cold_runs, settings.solver)
     summary = {
         "seed": args.seed, "scenarios": len(scenarios), "chain": args.chain, "reference": reference,
@@ -240,15 +247,17 @@ def report(s) -> list[str]:
         "",
         "New scenario (solver built once; `Planner.solve()` wall time incl. guess, 100 Hz sampling, verification):",
         "",
-        "| variant | converged (verified) | iterations median / p95 | solve median / p95 / max | "
-        "× faster than plain (medians; per scenario) | build |",
-        "|---|---|---|---|---|---|",
+        "| variant | converged (verified) | iterations median / p95 | wall median / p95 / max | CPU median / p95 | "
+        "× faster than plain, wall (medians; per scenario) | × faster, CPU | build |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for v, f in s["first"].items():
         speed = (f"{f['speedup_vs_plain_of_medians']:.1f}× ; {f['speedup_vs_plain_median_per_scenario']:.1f}×"
                  if "speedup_vs_plain_of_medians" in f else "")
+        cpu_speed = f"{f['cpu_speedup_vs_plain_of_medians']:.1f}×" if "cpu_speedup_vs_plain_of_medians" in f else ""
         lines.append(f"| {v} | {f['converged']}/{f['n']} | {f['iterations_median']:.0f} / {f['iterations_p95']:.0f} | "
-                     f"{f['s_median'] * 1e3:.0f} / {f['s_p95'] * 1e3:.0f} / {f['s_max'] * 1e3:.0f} ms | {speed} | "
+                     f"{f['s_median'] * 1e3:.0f} / {f['s_p95'] * 1e3:.0f} / {f['s_max'] * 1e3:.0f} ms | "
+                     f"{f['cpu_s_median'] * 1e3:.0f} / {f['cpu_s_p95'] * 1e3:.0f} ms | {speed} | {cpu_speed} | "
                      f"{s['build_s'][v]} s |")
     lines += [
         "",
@@ -256,13 +265,14 @@ def report(s) -> list[str]:
         f"from 20 % of it with a 2 cm / 5 cm/s error, then {s['chain']} more 0.1 s apart along each new plan with "
         "1 cm / 2 cm/s):",
         "",
-        "| variant | converged (verified) | iterations median / p95 | re-plan median / p95 / max | "
+        "| variant | converged (verified) | iterations median / p95 | wall median / p95 / max | CPU median / p95 | "
         "first re-plan median | later re-plans median | build |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for v, r in s["replan"].items():
         lines.append(f"| {v} | {r['converged']}/{r['n']} | {r['iterations_median']:.0f} / {r['iterations_p95']:.0f} | "
                      f"{r['s_median'] * 1e3:.1f} / {r['s_p95'] * 1e3:.1f} / {r['s_max'] * 1e3:.0f} ms | "
+                     f"{r['cpu_s_median'] * 1e3:.1f} / {r['cpu_s_p95'] * 1e3:.1f} ms | "
                      f"{r['first_s_median'] * 1e3:.1f} ms | {r['chain_s_median'] * 1e3:.1f} ms | {s['build_s'][v]} s |")
     lo, med, hi = s["load_1min_min_median_max"]
     lines += [
@@ -271,7 +281,9 @@ def report(s) -> list[str]:
         f"(runs {s['cold_wall_s']}).",
         "",
         f"Machine: {s['cores']} cores, shared with other engineers' simulations and tests while this ran "
-        f"(1-min load average {lo} / {med} / {hi}: min / median / max over the scenarios).",
+        f"(1-min load average {lo} / {med} / {hi}: min / median / max over the scenarios), the benchmark under "
+        "`nice -n 10`: wall times are inflated by the load, CPU times (the process's own, "
+        "`time.process_time()`) much less so.",
     ]
     return lines
 

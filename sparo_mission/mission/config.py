@@ -92,7 +92,7 @@ class PlannerSettings:
     contact_speed_m_s: float = 0.3            # upward tip speed at the anchor (closure needs 9 N)
     nominal_speed_m_s: float = 0.5            # T_max = distance / this (sec. III)
     max_iterations: int = 1000                # IPOPT typically converges well within this
-    solver: str = "ipopt"                     # "ipopt" (paper) or "fatrop"
+    solver: str = "fatrop"                    # "fatrop" (Riccati on the stage structure) or "ipopt" (paper)
     # Extension of (15)-(16): near the anchor (tip within ocp.OcpOptions.contact_zone_m below it and
     # inside rho_gate), the tip's velocity stays within this angle of the vertical. None = off;
     # "envelope" in the file = the measured envelope's limit for the mission's targets (cli resolves it).

@@ -15,6 +15,11 @@ first plan (limits (7)-(8), obstacles (9), tilt, ground, the end state), so a co
 cost optimality, never safety: a sample outside the limits makes the result not ok. If the warm start
 does not converge, the request is solved again cold (its time then counts both).
 
+The free final time keeps the previous plan's deadline: T_max of a re-plan is the previous T_max
+less the time already flown along it (where the state is on the previous plan). Recomputed from the
+distance (|p_anch - p^G| / 0.5 m/s, at least 2 s) as for a first plan, a re-plan whose optimum sits
+on that bound would promise "2 s to go" at every re-plan near the anchor and never arrive.
+
 Why 20 intervals: the interior point method's cost per iteration is linear in N (one banded KKT
 factorisation per iteration), the warm start needs about as many iterations at 20 as at 40, and the
 remaining part of an approach is shorter than the whole (bench/results/planner_replan.md measures
@@ -24,6 +29,7 @@ splice the new table into the setpoint stream.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from ..mission.config import GripperGeometry, PlannerSettings, VehicleLimits
 from .solver import Planner, PlanResult, StartState
@@ -56,4 +62,8 @@ class RecedingHorizonPlanner:
         if not previous.ok:
             raise ValueError(f"previous: a re-plan needs a verified plan to start from, not one with status "
                              f"{previous.status!r}")
-        return self.planner.solve(state, anchor_m=previous.anchor_m, obstacles=obstacles, warm_start=previous)
+        # T_max: the previous plan's deadline, not distance / nominal speed again (see the module doc)
+        t_r = self.planner.time_along(previous, state)
+        t_max = previous.t_max_s - t_r if t_r is not None and math.isfinite(previous.t_max_s) else None
+        return self.planner.solve(state, anchor_m=previous.anchor_m, obstacles=obstacles, warm_start=previous,
+                                  t_max_s=t_max)

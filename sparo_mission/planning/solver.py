@@ -326,7 +326,7 @@ class Planner:
         the request is solved again cold (solve_time_s and iterations then count both attempts)."""
         t0 = time.perf_counter()
         result = self._solve(start, anchor_m, obstacles, warm_start, z_gate_m=z_gate_m, t_max_s=t_max_s)
-        if warm_start is not None and not result.ok and result.iterations > 0 and result.warm_started:
+        if warm_start is not None and not result.ok and result.warm_started:
             cold = self._solve(start, anchor_m, obstacles, None, z_gate_m=z_gate_m, t_max_s=t_max_s)
             cold.iterations += result.iterations
             cold.message = f"warm start failed ({result.status}), solved cold: {cold.message}"
@@ -395,9 +395,13 @@ class Planner:
             sol = solver(**args)
             stats = solver.stats()
         except RuntimeError as exc:  # pragma: no cover - casadi raises on evaluation errors
-            return self._fail("solver_error", str(exc).splitlines()[0], t_start, T_max, anchor, start)
+            failed = self._fail("solver_error", str(exc).splitlines()[0], t_start, T_max, anchor, start)
+            failed.warm_started = warm is not None      # solve() then tries again cold
+            return failed
         solve_time = time.perf_counter() - t_start
-        raw = str(stats.get("return_status", "unknown"))
+        raw = stats.get("return_status", "unknown")
+        if not isinstance(raw, str):     # FATROP: an integer return flag, 0 = converged
+            raw = "Solve_Succeeded" if stats.get("success") else f"FATROP return flag {raw}"
         status = _IPOPT_STATUS.get(raw, "solved" if stats.get("success") else "solver_error")
         iterations = int(stats.get("iter_count", -1))
         if status == "solver_error" and iterations >= self.settings.max_iterations:
@@ -449,11 +453,9 @@ class Planner:
         traj = prev.trajectory
         t_r = 0.0
         if traj is not None:
-            d = np.linalg.norm(traj.p - x_init[0:3], axis=1)
-            i = int(np.argmin(d))
-            if d[i] > self.warm_start_radius_m or np.linalg.norm(traj.v[i] - x_init[7:10]) > 0.5:
+            t_r = self.time_along(prev, x_init)
+            if t_r is None:
                 return None
-            t_r = float(traj.t[i])
         if N_prev != self.N and traj is None:
             return None
         if N_prev == self.N and (t_r <= 1e-9 or traj is None):
@@ -478,6 +480,19 @@ class Planner:
         # multipliers: node-aligned reuse of the previous ones (same constraint layout, nearby solution);
         # measured: ~8 IPOPT iterations instead of ~25 with the primal alone
         return {"x0": self.ocp.pack(Xn, Un, T_new), "lam_g0": prev.lam_g, "lam_x0": prev.lam_x}
+
+    def time_along(self, plan: PlanResult, x) -> float | None:
+        """Where on `plan` (its time, s) the state x (16, or a StartState) is: the closest 100 Hz sample,
+        None when it is farther than warm_start_radius_m or 0.5 m/s from it."""
+        x = x.state_vector() if isinstance(x, StartState) else np.asarray(x, float)
+        traj = plan.trajectory
+        if traj is None:
+            return None
+        d = np.linalg.norm(traj.p - x[0:3], axis=1)
+        i = int(np.argmin(d))
+        if d[i] > self.warm_start_radius_m or np.linalg.norm(traj.v[i] - x[7:10]) > 0.5:
+            return None
+        return float(traj.t[i])
 
     def _nodes_of(self, prev: PlanResult) -> int | None:
         """N of the NLP a previous result came from (same stage layout, any horizon), None if foreign."""
