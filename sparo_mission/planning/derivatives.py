@@ -1,16 +1,22 @@
-"""IPOPT's derivatives of the perching NLP, assembled from the OCP's stage functions.
+"""The solvers' derivatives of the perching NLP, assembled from the OCP's stage functions.
 
 `stagewise_functions(ocp)` differentiates each stage function of `ocp.PerchingOcp` once (SX) and
 assembles the gradient, the constraint Jacobian (block rows [.. J_z(k) J_y(k) ..]) and the exact,
-block-diagonal Hessian of the Lagrangian over the N stages: the solver builds in ~0.3 s instead of
-~1.8 s for CasADi's flat symbolic Hessian, with identical iterates. With a compile directory the
-stage derivatives (and the 100 Hz sampler's step and tip/thrust outputs) come from one C library
-compiled and cached by codegen.py, and so do f and g themselves (`nlp_compiled`).
+block-diagonal Hessian of the Lagrangian over the N stages (MX, a map over the stages): the solver
+builds in ~0.3 s instead of ~1.8 s for CasADi's flat symbolic Hessian, with identical iterates.
 
-`fatrop_functions(sw)` gives the same derivatives in the signatures CasADi's FATROP interface asks
-for (it takes them through the solver's function cache): FATROP then runs on the compiled stage
-derivatives instead of CasADi's flat SX ones (no JIT: the flat Hessian of N = 40 stages took 5.6 min
-to compile here).
+With a compile directory the *assembled* functions themselves (f, g, the derivatives in the
+signatures of both back ends, and the 100 Hz sampler's step and tip/thrust outputs) are C-generated
+into one library, compiled once and cached by codegen.py: the maps become loops over the compiled
+stage functions and nothing is left for CasADi's MX virtual machine to interpret at each iteration.
+CasADi cannot differentiate a compiled library, and need not: every solver gets every derivative from
+here (IPOPT through its grad_f/jac_g/hess_lag options, FATROP through the function cache, see
+`fatrop_functions`), and the one function CasADi's interfaces still build themselves, the final
+multipliers' nlp_grad, comes from the differentiable MX NLP (`final_multiplier_function`).
+
+FATROP's signatures: nlp_grad_f(x, p) -> grad f; nlp_jac_g(x, p) -> (g, jac g);
+nlp_hess_l(x, p, lam_f, lam_g) -> (grad of the Lagrangian, its full symmetric Hessian). (JIT-compiling
+CasADi's flat SX derivatives for FATROP instead took 5.6 min for N = 40 here.)
 """
 from __future__ import annotations
 
@@ -25,28 +31,27 @@ from .ocp import PerchingOcp
 
 @dataclass(frozen=True)
 class StagewiseDerivatives:
-    """The MX NLP for IPOPT's function evaluations, the user derivatives (signatures as CasADi's
-    IPOPT interface expects them), and the sampler's functions from the same (compiled) source."""
+    """The NLP and its derivatives for both back ends, from the same (compiled) stage functions."""
 
-    nlp: dict
-    grad_f: ca.Function
-    jac_g: ca.Function
-    hess_lag: ca.Function
+    nlp: dict                  # {x, p, f, g} in MX over the SX stage functions: CasADi can differentiate it
+    nlp_fast: dict             # the same f and g evaluated from the library (= nlp without one)
+    grad_f: ca.Function        # IPOPT: (x, p) -> (f, grad f)
+    jac_g: ca.Function         # both: (x, p) -> (g, jac g)
+    hess_lag: ca.Function      # IPOPT: (x, p, lam_f, lam_g) -> triu(Hessian of the Lagrangian)
+    fatrop_grad_f: ca.Function   # FATROP: (x, p) -> grad f
+    fatrop_hess_l: ca.Function   # FATROP: (x, p, lam_f, lam_g) -> (grad of the Lagrangian, full Hessian)
     step: ca.Function          # model step, compiled when `library` is set
     tip_thrust: ca.Function    # (tip, thrust) of a state, compiled when `library` is set
-    library: str | None        # the cached shared library, None: CasADi's SX virtual machine
-    nlp_compiled: dict | None = None   # {x, p, f, g} with f and g from the library (not differentiable
-                                       # by CasADi: only for solvers given every derivative)
+    library: str | None        # the cached shared library, None: CasADi's virtual machines
 
 
 def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> StagewiseDerivatives:
-    """The MX NLP and IPOPT's grad_f, jac_g, hess_lag, assembled from `ocp`'s per-stage SX derivatives.
+    """The NLP and both back ends' derivatives, assembled from `ocp`'s per-stage SX derivatives.
 
     Signatures as CasADi's IPOPT interface expects: grad_f(x, p) -> (f, grad_f),
-    jac_g(x, p) -> (g, jac_g), hess_lag(x, p, lam_f, lam_g) -> triu(Hessian of the Lagrangian).
-    With compile_dir, the stage functions are C-generated, compiled once (gcc -O1) into a shared
-    library cached in compile_dir under the hash of the generated code, and loaded from there
-    (measured: ~5x faster evaluation than CasADi's SX virtual machine).
+    jac_g(x, p) -> (g, jac_g), hess_lag(x, p, lam_f, lam_g) -> triu(Hessian of the Lagrangian); FATROP's
+    in the module doc. With compile_dir, all of them are C-generated into one library, compiled once
+    (gcc -O1) and cached in compile_dir under the hash of the generated code, and loaded from there.
     """
     N, NZ, NY = ocp.N, ocp.stage, NX + 1
     s = ocp._sym
@@ -66,20 +71,6 @@ def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> Sta
     hG = ca.Function("hG", [z, y, par, data, sig, lamk],
                      [ca.triu(ca.hessian(sig * C + ca.dot(lamk, G), z)[0])])
     hGN = ca.Function("hGN", [zN, par, sig, lamN], [ca.triu(ca.hessian(sig * CN + ca.dot(lamN, GN), zN)[0])])
-
-    library = None
-    step_fast, tip_thrust_fast = ocp.fun["step"], ocp.tip_thrust
-    if compile_dir is not None:
-        # the derivative functions (where the time goes) are compiled; f and g stay SX so that CasADi
-        # can still differentiate the NLP where it wants to (e.g. for lam_p)
-        funcs = [dC, dCN, jG0, jG, jGN, hG0, hG, hGN]
-        plain = [ocp.C, ocp.CN, ocp.G0, ocp.G, ocp.GN]
-        library = compile_functions(funcs + plain + [ocp.fun["step"], ocp.tip_thrust], compile_dir)
-        dC, dCN, jG0, jG, jGN, hG0, hG, hGN = (ca.external(f.name(), library) for f in funcs)
-        compiled_fg = [ca.external(f.name(), library) for f in plain]
-        # the 100 Hz sampler's integrator and outputs, from the same library
-        step_fast = ca.external("step", library)
-        tip_thrust_fast = ca.external("tip_thrust", library)
 
     x = ca.MX.sym("x", ocp.n_w)
     p = ca.MX.sym("p", ocp.n_par)
@@ -119,40 +110,48 @@ def stagewise_functions(ocp: PerchingOcp, compile_dir: str | None = None) -> Sta
     Hk = hG.map(M)(Zm[:, 1:], Ym[:, 1:], Pm, D[:, 1:], ca.repmat(lam_f, 1, M), lk)
     HN = hGN(ZNm, p, lam_f, lN)
     hess = ca.diagcat(H0, *ca.horzsplit(Hk, NZ), HN)
-    def f_and_g(C_f, CN_f, G0_f, G_f, GN_f):
-        # f and g for the solver's function evaluations, without the derivative outputs
-        f_only = ca.sum2(C_f.map(N)(Zm, ca.repmat(p, 1, N), D)) + CN_f(ZNm, p)
-        g_only = ca.vertcat(G0_f(Zm[:, 0], Ym[:, 0], p), ca.vec(G_f.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)),
-                            GN_f(ZNm, p))
-        return {"x": x, "p": p, "f": f_only, "g": g_only}
-
+    f_only = ca.sum2(ocp.C.map(N)(Zm, ca.repmat(p, 1, N), D)) + ocp.CN(ZNm, p)
+    g_only = ca.vertcat(ocp.G0(Zm[:, 0], Ym[:, 0], p), ca.vec(ocp.G.map(M)(Zm[:, 1:], Ym[:, 1:], Pm)),
+                        ocp.GN(ZNm, p))
+    hess_full = hess + hess.T - ca.diag(ca.diag(hess))
+    funcs = [
+        ca.Function("nlp_f_only", [x, p], [f_only], ["x", "p"], ["f"]),
+        ca.Function("nlp_g_only", [x, p], [g_only], ["x", "p"], ["g"]),
+        ca.Function("nlp_grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
+        ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+        ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
+                    ["triu_hess_gamma_x_x"]),
+        ca.Function("fatrop_grad_f", [x, p], [grad], ["x", "p"], ["grad_f_x"]),
+        ca.Function("fatrop_hess_l", [x, p, lam_f, lam_g], [lam_f * grad + ca.mtimes(jac.T, lam_g), hess_full],
+                    ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"]),
+        ocp.fun["step"], ocp.tip_thrust,
+    ]
+    library = None
+    if compile_dir is not None:
+        library = compile_functions(funcs, compile_dir)
+        funcs = [ca.external(fn.name(), library) for fn in funcs]
+    f_fn, g_fn, grad_f, jac_g, hess_lag, fatrop_grad_f, fatrop_hess_l, step, tip_thrust = funcs
     return StagewiseDerivatives(
-        nlp=f_and_g(ocp.C, ocp.CN, ocp.G0, ocp.G, ocp.GN),
-        nlp_compiled=f_and_g(*compiled_fg) if library is not None else None,
-        grad_f=ca.Function("nlp_grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
-        jac_g=ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
-        hess_lag=ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess],
-                             ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
-        step=step_fast, tip_thrust=tip_thrust_fast, library=library,
+        nlp={"x": x, "p": p, "f": f_only, "g": g_only},
+        nlp_fast={"x": x, "p": p, "f": f_fn(x, p), "g": g_fn(x, p)},
+        grad_f=grad_f, jac_g=jac_g, hess_lag=hess_lag, fatrop_grad_f=fatrop_grad_f, fatrop_hess_l=fatrop_hess_l,
+        step=step, tip_thrust=tip_thrust, library=library,
     )
 
 
 def fatrop_functions(sw: StagewiseDerivatives) -> dict[str, ca.Function]:
-    """The stage-wise derivatives in the signatures of CasADi's FATROP interface (its `cache` option):
-    nlp_grad_f(x, p) -> grad f; nlp_jac_g(x, p) -> (g, jac g); nlp_hess_l(x, p, lam_f, lam_g) ->
-    (grad of the Lagrangian, its full symmetric Hessian)."""
-    x, p = ca.MX.sym("x", sw.grad_f.size1_in(0)), ca.MX.sym("p", sw.grad_f.size1_in(1))
-    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", sw.hess_lag.size1_in(3))
-    _, grad = sw.grad_f(x, p)
-    g, jac = sw.jac_g(x, p)
-    upper = sw.hess_lag(x, p, lam_f, lam_g)
-    full = upper + upper.T - ca.diag(ca.diag(upper))
-    return {
-        "nlp_grad_f": ca.Function("nlp_grad_f", [x, p], [grad], ["x", "p"], ["grad_f_x"]),
-        "nlp_jac_g": ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
-        "nlp_hess_l": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [lam_f * grad + ca.mtimes(jac.T, lam_g), full],
-                                  ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"]),
-    }
+    """The derivatives under the names CasADi's FATROP interface looks them up by (its `cache` option,
+    which wants the function's own name to be the key: hence one-call wrappers)."""
+    def renamed(fn: ca.Function, name: str) -> ca.Function:
+        if fn.name() == name:
+            return fn
+        args = [ca.MX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+        out = fn(*args)
+        return ca.Function(name, args, list(out) if isinstance(out, (list, tuple)) else [out],
+                           fn.name_in(), fn.name_out())
+
+    return {"nlp_grad_f": renamed(sw.fatrop_grad_f, "nlp_grad_f"), "nlp_jac_g": renamed(sw.jac_g, "nlp_jac_g"),
+            "nlp_hess_l": renamed(sw.fatrop_hess_l, "nlp_hess_l")}
 
 
 def final_multiplier_function(nlp: dict) -> ca.Function:

@@ -204,7 +204,7 @@ class Planner:
             sw = self._stagewise(compile_dir)
             # f and g compiled too when they are; the final multipliers (nlp_grad, the one function
             # CasADi would differentiate itself) come from the SX stage functions
-            self._ipopt_nlp = sw.nlp_compiled or sw.nlp
+            self._ipopt_nlp = sw.nlp_fast
             opts.update({"expand": False, "grad_f": sw.grad_f, "jac_g": sw.jac_g, "hess_lag": sw.hess_lag,
                          "cache": {"nlp_grad": final_multiplier_function(sw.nlp)}})
         elif derivatives == "flat":
@@ -298,7 +298,7 @@ class Planner:
         sw = self._stage_derivatives
         nlp, own = self.ocp.nlp, {"expand": True}
         if sw is not None:
-            nlp = sw.nlp_compiled or sw.nlp
+            nlp = sw.nlp_fast
             own = {"expand": False, "cache": {**fatrop_functions(sw), "nlp_grad": final_multiplier_function(sw.nlp)}}
         opts = {
             **own,
