@@ -7,6 +7,8 @@
     replan = planner.solve(StartState(p_m=..., v_m_s=..., q_wxyz=..., w_rad_s=..., a_m_s2=...),
                            anchor_m=..., warm_start=result)
     planner.plan_or_raise(...)          # PlanningError(message naming the reason) when not usable
+    rh = RecedingHorizonPlanner(vehicle, gripper, settings)             # re-plans in flight (N = 20)
+    r = rh.replan(StartState(p_m=..., v_m_s=..., q_wxyz=..., w_rad_s=..., a_m_s2=...), result, obstacles)
 
 Pure computation: no asyncio, no MAVSDK.
 
@@ -16,7 +18,9 @@ Files
     derivatives.py  IPOPT's gradient, Jacobian and block-diagonal Hessian from the stage functions
     codegen.py the C code of those derivatives, compiled once per configuration and cached
     guess.py   the initial guess (minimum-jerk to under the anchor, then straight up; flat states)
-    solver.py  Planner: build once, solve, warm start, 100 Hz sampling, verification, summary
+    solver.py  Planner: build once, solve (FATROP by default, or IPOPT), warm start, 100 Hz sampling,
+               verification, summary
+    replan.py  RecedingHorizonPlanner: warm-started re-plans from a measured state, shorter horizon
     plot.py    the `plan --plot` figure
 
 Modelling choices (where the paper is silent; details in the module docs)
@@ -25,7 +29,8 @@ Modelling choices (where the paper is silent; details in the module docs)
   minimal ODE (p, v, q) with RK4 while w and f, affine in time over an interval, are exact, and sets
   a = f/m R e3 - g e3 at every node, so (4) holds exactly at every node and every 100 Hz sample.
 - Direct multiple shooting, N = settings.nodes intervals over the free T (T is a constant stage state
-  so the NLP is stage-wise: FATROP's structure; IPOPT gets block-diagonal Hessians). q re-normalised
+  so the NLP is stage-wise: FATROP's structure, whose Riccati recursion solves each step in time linear
+  in N; IPOPT gets block-diagonal Hessians). Both get the same compiled derivatives (derivatives.py). q re-normalised
   after every step. The 100 Hz table integrates the same model from each node with that interval's
   controls (it passes exactly through the nodes); no interpolation of quaternions.
 - w ||x||^2 = deviation from hover at the goal (position/attitude weights 0 by default).
@@ -38,6 +43,8 @@ Modelling choices (where the paper is silent; details in the module docs)
   A request whose straight-line minimum time at v_max/a_max exceeds T_max is reported infeasible at once.
 """
 from .ocp import OcpOptions
+from .replan import RecedingHorizonPlanner
 from .solver import Planner, PlanningError, PlanResult, StartState, Tolerances
 
-__all__ = ["Planner", "PlanningError", "PlanResult", "StartState", "Tolerances", "OcpOptions"]
+__all__ = ["Planner", "PlanningError", "PlanResult", "StartState", "Tolerances", "OcpOptions",
+           "RecedingHorizonPlanner"]

@@ -35,6 +35,7 @@ from ..mission.config import GripperGeometry, PlannerSettings, VehicleLimits
 from .solver import Planner, PlanResult, StartState
 
 REPLAN_NODES = 20
+REPLAN_WARM_SOLVER = "fatrop"   # the warm-started back end (bench/results/planner.md: ipopt20 vs fatrop20)
 
 
 class RecedingHorizonPlanner:
@@ -45,6 +46,7 @@ class RecedingHorizonPlanner:
                  max_obstacles: int = 4, *, nodes: int = REPLAN_NODES, **planner_options):
         if nodes < 2:
             raise ValueError(f"nodes: {nodes} intervals, need at least 2")
+        planner_options.setdefault("warm_solver", REPLAN_WARM_SOLVER)
         self.planner = Planner(vehicle, gripper, dataclasses.replace(settings, nodes=int(nodes)), max_obstacles,
                                **planner_options)
         self.planner.prepare_warm_start()

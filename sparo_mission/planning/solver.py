@@ -6,16 +6,19 @@
     traj = planner.plan_or_raise(...)   # -> PlanResult, raises PlanningError when not usable
 
 How it is made fast (bench/results/README.md has the measurements):
-- IPOPT gets its gradient, Jacobian and (exact, block-diagonal) Lagrangian Hessian assembled from
+- the solver gets its gradient, Jacobian and (exact, block-diagonal) Lagrangian Hessian assembled from
   per-stage SX derivatives (derivatives.stagewise_functions): the solver builds in ~0.3 s instead of
   ~1.8 s for CasADi's flat symbolic Hessian, with identical iterates;
-- those stage derivatives (and the 100 Hz sampler's integrator) are C-generated and compiled once per
+- those assembled functions (and the 100 Hz sampler's integrator) are C-generated and compiled once per
   configuration into a cached shared library (codegen.py; compile_dir="auto": ~/.cache/sparo-mission;
-  ~5-8 s the first time, then loaded); without gcc the SX virtual machine gives the same numbers ~2x slower;
-- replans warm-start a second IPOPT instance with the previous primal-dual solution shifted to the new
-  start (warm-start options, relaxed stopping: see WARM_IPOPT_OPTIONS), falling back to a cold solve;
-- FATROP (settings.solver = "fatrop") solves the same, stage-wise ordered NLP from CasADi's flat SX
-  derivatives (its interface takes no user derivatives); replans still go through IPOPT.
+  5-30 s the first time, then loaded); without gcc CasADi's virtual machines give the same numbers slower;
+- FATROP (settings.solver = "fatrop", the default) exploits the stage structure (a Riccati recursion
+  per step instead of IPOPT's sparse MUMPS factorisation); it gets the same compiled derivatives through
+  CasADi's function cache (derivatives.fatrop_functions). "ipopt" solves the same NLP, the paper's way;
+- replans warm-start a second solver instance (IPOPT by default, warm_solver="fatrop" for FATROP) with
+  the previous primal-dual solution shifted to the new start (warm-start options, relaxed stopping: see
+  WARM_IPOPT_OPTIONS / WARM_FATROP_OPTIONS), from a previous plan of any horizon, falling back to a cold
+  solve; replan.RecedingHorizonPlanner is that with a shorter horizon, for re-plans in flight.
 """
 from __future__ import annotations
 
