@@ -14,13 +14,14 @@ New scenario (a first plan with the solver built once, `Planner.solve()` wall ti
 - plain:  IPOPT on CasADi's own flat SX derivatives of the NLP (the plain transcription, nothing cached
           but the solver itself),
 - ipopt:  IPOPT with the stage-wise derivatives compiled to C (the default until this benchmark),
-- fatrop: FATROP (Riccati on the stage structure) with the same compiled stage-wise derivatives.
+- fatrop: FATROP (Riccati on the stage structure) with the same compiled stage-wise derivatives,
+- fatrop_1obs: the same built for one obstacle (the scenarios have one; the flight builds for 4).
 
 Re-plans (receding horizon, `RecedingHorizonPlanner.replan()`): from the state at 20 % of the first
 plan, perturbed by N(0, 2 cm) / N(0, 5 cm/s) (a tracking error), then `--chain` more re-plans 0.1 s apart
 along each new plan, each perturbed by N(0, 1 cm) / N(0, 2 cm/s) (10 Hz re-planning from measured
 states). The variants: ipopt40 (today's warm start: IPOPT, N = 40), ipopt20 (IPOPT, N = 20),
-fatrop20 (FATROP, N = 20). All start from the same first plan (the `--reference` variant's).
+fatrop20 (FATROP, N = 20), fatrop20_1obs (built for one obstacle). All start from the same first plan (the `--reference` variant's).
 
 A plan counts as converged only if it is verified on its 100 Hz samples (limits (7)-(8), obstacles (9),
 tilt, ground, the end state; Planner.verify). Cold: a fresh `python` subprocess from process start to
@@ -51,6 +52,9 @@ FIRST_VARIANTS = {
     "plain": dict(solver="ipopt", derivatives="flat", compile_dir=None),
     "ipopt": dict(solver="ipopt"),
     "fatrop": dict(solver="fatrop"),
+    # built for the scenarios' one obstacle instead of the flight's 4 (3 padding spheres = 6 idle
+    # inequality rows per stage)
+    "fatrop_1obs": dict(solver="fatrop", max_obstacles=1),
 }
 REPLAN_VARIANTS = {
     "ipopt40": dict(nodes=40, warm_solver="ipopt"),
@@ -59,6 +63,7 @@ REPLAN_VARIANTS = {
     "fatrop40": dict(nodes=40, warm_solver="fatrop"),
     "ipopt30": dict(nodes=30, warm_solver="ipopt"),
     "fatrop30": dict(nodes=30, warm_solver="fatrop"),
+    "fatrop20_1obs": dict(nodes=20, warm_solver="fatrop", max_obstacles=1),
 }
 
 
@@ -139,8 +144,9 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--chain", type=int, default=5, help="re-plans 0.1 s apart after the first one")
     ap.add_argument("--cold-runs", type=int, default=3)
-    ap.add_argument("--first", default="plain,ipopt,fatrop", help=f"of {','.join(FIRST_VARIANTS)}")
-    ap.add_argument("--replan", default="ipopt40,ipopt20,fatrop20", help=f"of {','.join(REPLAN_VARIANTS)}")
+    ap.add_argument("--first", default="plain,ipopt,fatrop,fatrop_1obs", help=f"of {','.join(FIRST_VARIANTS)}")
+    ap.add_argument("--replan", default="ipopt40,ipopt20,fatrop20,fatrop20_1obs",
+                    help=f"of {','.join(REPLAN_VARIANTS)}")
     ap.add_argument("--reference", default=None, help="the first-plan variant re-plans start from "
                                                       "(default: the package's default solver)")
     ap.add_argument("--out", default=str(ROOT / "results" / "planner"))
