@@ -20,11 +20,17 @@ less the time already flown along it (where the state is on the previous plan). 
 distance (|p_anch - p^G| / 0.5 m/s, at least 2 s) as for a first plan, a re-plan whose optimum sits
 on that bound would promise "2 s to go" at every re-plan near the anchor and never arrive.
 
-Why 20 intervals: the interior point method's cost per iteration is linear in N (one banded KKT
-factorisation per iteration), the warm start needs about as many iterations at 20 as at 40, and the
-remaining part of an approach is shorter than the whole (bench/results/planner_replan.md measures
-it). Pure computation, like the rest of the package: the caller decides when to re-plan and how to
-splice the new table into the setpoint stream.
+Why 20 intervals and FATROP: an interior-point iteration costs time linear in N (one banded KKT
+solve), the warm start needs about as many iterations at 20 as at 40, and what is left of an approach
+is shorter than the whole; FATROP's Riccati recursion makes an iteration ~4x cheaper than IPOPT's
+MUMPS factorisation, at 7 iterations against 4 (bench/results/planner.md measures the variants).
+FATROP's warm start is primal only (CasADi 3.8's interface does not pass the multipliers on:
+measured, the iterations do not change whatever lam_g0 is given), so the first re-plan from a full
+plan may take as many iterations as a cold solve (19 on the pole scenario); re-plans from re-plans
+take 7-8.
+
+Pure computation, like the rest of the package: the caller decides when to re-plan and how to splice
+the new table into the setpoint stream.
 """
 from __future__ import annotations
 

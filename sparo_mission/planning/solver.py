@@ -36,6 +36,7 @@ from ..trajectory import Trajectory, sample_times_s
 from .codegen import default_cache_dir
 from .derivatives import StagewiseDerivatives, fatrop_functions, final_multiplier_function, stagewise_functions
 from .guess import initial_guess
+from .model import NX
 from .ocp import OcpOptions, PerchingOcp
 
 
@@ -259,7 +260,9 @@ class Planner:
         "ipopt.max_iter": 150,
     }
 
-    # FATROP from a previous primal-dual point (measured: see bench/results/planner_replan.md)
+    # FATROP from a previous primal-dual point: a small barrier parameter and IPOPT's relaxed tolerance
+    # (CasADi 3.8's FATROP has no warm_start_init_point, acceptable_tol or warm-start bound pushes);
+    # measured in bench/results/planner.md: 7 iterations median on the 20-interval re-plans
     WARM_FATROP_OPTIONS = {"mu_init": 1e-4, "tol": 1e-4, "max_iter": 150}
 
     def prepare_warm_start(self) -> None:
@@ -499,7 +502,7 @@ class Planner:
 
     def _nodes_of(self, prev: PlanResult) -> int | None:
         """N of the NLP a previous result came from (same stage layout, any horizon), None if foreign."""
-        NZ, NY = self.ocp.stage, self.ocp.stage - 4
+        NZ, NY = self.ocp.stage, NX + 1
         N_prev, rest = divmod(prev.w_opt.size - NY, NZ)
         ng = self.ocp.ng0 + self.ocp.ngN
         if rest or N_prev < 2 or prev.lam_g is None or prev.lam_g.size != ng + (N_prev - 1) * self.ocp.ngk:
@@ -510,8 +513,8 @@ class Planner:
         """w of an N-interval NLP of this layout -> X (N+1, 16), U (N, 4), T."""
         NZ = self.ocp.stage
         body = w[: N * NZ].reshape(N, NZ)
-        X = np.vstack([body[:, :16], w[N * NZ: N * NZ + 16]])
-        return X, body[:, 17:].copy(), float(w[-1])
+        X = np.vstack([body[:, :NX], w[N * NZ: N * NZ + NX]])
+        return X, body[:, NX + 1:].copy(), float(w[-1])
 
     def _resample_multipliers(self, prev: PlanResult, old_stage: np.ndarray, h_ratio: float):
         """Multipliers of an N_prev-interval solution on this N: new stage j takes those of the old stage
@@ -519,7 +522,7 @@ class Planner:
         path constraints and control bounds carry a factor h (a cost integrated over an interval), so they
         scale with h_new / h_old. Stage 0 and the end conditions are copied."""
         ocp = self.ocp
-        ng0, ngk, NZ, NY = ocp.ng0, ocp.ngk, ocp.stage, ocp.stage - 4
+        ng0, ngk, NZ, NY = ocp.ng0, ocp.ngk, ocp.stage, NX + 1
         N_prev = self._nodes_of(prev)
         old_g = prev.lam_g
         stage_k = old_g[ng0: ng0 + (N_prev - 1) * ngk].reshape(N_prev - 1, ngk)
