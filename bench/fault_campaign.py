@@ -99,7 +99,7 @@ SAFE_ENDS = ("landed, disarmed", "perched, armed", "perched, disarmed")
 class FaultDef:
     name: str
     kind: str                       # truth | sigkill | stall | pilot | abort | wind | cpu | reject |
-                                    # abort2 | stall-pilot
+                                    # abort2 | stall-pilot | none
     spec: str = ""
     stall_s: float = 0.0
     phases: tuple[str, ...] = PHASES
@@ -340,6 +340,10 @@ class Run:
     dir: Path
     vehicle: str = "sim"
     slot: int = 0                   # which of the parallel slots (ArduCopter: its -I)
+    # for other benchmarks flying the same way (bench/perch_success.py): the physics' options
+    # (--wind, --gust, --target-offset ...) and a fault not in FAULTS (kind "none": nothing injected)
+    vehicle_args: tuple[str, ...] = ()
+    fault_def: FaultDef | None = None
 
 
 def _kill_group(proc: subprocess.Popen | None) -> None:
@@ -397,14 +401,15 @@ def pilot_lands(truth, watch, injected: dict) -> None:
         injected["pilot_landed"] = True
 
 
-def _sim_vehicle_cmd(mission: Path, port: int, truth_port: int, seed: int, events_path: Path) -> list[str]:
+def _sim_vehicle_cmd(mission: Path, port: int, truth_port: int, seed: int, events_path: Path,
+                     extra: tuple[str, ...] = ()) -> list[str]:
     return [_exe("sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}", "--truth-port", str(truth_port),
-            "--ekf-ready-s", "2", "--seed", str(seed), "--events-log", str(events_path)]
+            "--ekf-ready-s", "2", "--seed", str(seed), "--events-log", str(events_path), *extra]
 
 
 def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
     """One seeded dry run with its fault; returns the run's record (also written to run.json)."""
-    fd = FAULTS[run.fault]
+    fd = run.fault_def or FAULTS[run.fault]
     rng = random.Random(run.seed)
     delay_s = rng.uniform(*DELAY_FRACTION) * NOMINAL_S[run.phase]
     run.dir.mkdir(parents=True, exist_ok=True)
@@ -432,7 +437,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
         if run.vehicle == "sim":
             port = free_udp_port()
             url = f"udpin://127.0.0.1:{port}"
-            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path)
+            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path, run.vehicle_args)
             venv = None
         else:
             instance = cfg.instance_base + run.slot
@@ -440,7 +445,8 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
             url = f"udpin://127.0.0.1:{14540 + 10 * instance}"
             vcmd = ["bash", str(ROOT / "sitl" / "run_arducopter_json.sh"), str(cfg.arducopter), str(mission),
                     "--instance", str(instance), "--udp", "--wipe", "--fast-boot", "30", "--speedup", "10",
-                    "--truth-port", str(truth_port), "--events-log", str(events_path), "--gcs", f"127.0.0.1:{gcs_port}"]
+                    "--truth-port", str(truth_port), "--events-log", str(events_path), "--gcs", f"127.0.0.1:{gcs_port}",
+                    "--seed", str(run.seed), *run.vehicle_args]
             venv = {**os.environ, "PYTHON": sys.executable, "SPARO_SITL_RUN_DIR": str(run.dir / "sitl")}
             watch = MavWatch(gcs_port)
             watch.start()
@@ -465,7 +471,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                 raise RuntimeError("the simulated vehicle did not come up (see vehicle.log)")
             port, truth_port = free_udp_port(), free_udp_port()
             url = f"udpin://127.0.0.1:{port}"
-            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path)
+            vcmd = _sim_vehicle_cmd(mission, port, truth_port, run.seed, events_path, run.vehicle_args)
         # ------------------------------------------------------------ the application
         # PYTHONFAULTHANDLER: a process that does not exit gets SIGABRT first, which prints every
         # thread's stack to mission.out (then SIGKILL)
@@ -503,7 +509,7 @@ def fly_one(run: Run, mission: Path, cfg: argparse.Namespace) -> dict:
                     t0 = r.get("t0_monotonic_s")
                 elif r.get("kind") == "phase":
                     phases.append((r["t"], r["phase"]))
-                    if r["phase"] == run.phase and inject_at is None and t0 is not None:
+                    if r["phase"] == run.phase and inject_at is None and t0 is not None and fd.kind != "none":
                         inject_at = t0 + r["t"] + delay_s
                 elif r.get("kind") == "result":
                     result_seen_at = now

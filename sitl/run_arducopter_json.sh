@@ -5,7 +5,8 @@
 #   sitl/run_arducopter_json.sh ARDUCOPTER_BINARY MISSION [--speedup K] [--instance N]
 #        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
 #        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--events-log FILE]
-#        [--fast-boot S] [--gcs HOST:PORT] [--wipe] [--dry]
+#        [--fast-boot S] [--gcs HOST:PORT] [--wind N,E,D] [--gust STD[,TAU]] [--seed N]
+#        [--payload-kg M] [--target-offset DX,DY,DZ] [--wipe] [--dry]
 #
 #   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
 #   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
@@ -22,6 +23,9 @@
 #                      the flight does not (the companion streams by the wall clock)
 #   --gcs HOST:PORT    SERIAL1 sends MAVLink to a ground station there (MAVProxy, QGroundControl
 #                      listening with udpin:HOST:PORT); it can command the vehicle too
+#   --wind, --gust, --seed, --payload-kg, --target-offset
+#                      the physics' (sparo-sim's options of the same names): wind and seeded gusts,
+#                      extra mass, a survey error (the targets moved, the mission file not)
 #   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
 #   --dry              print the two commands instead of running them
 #
@@ -37,7 +41,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '5,30p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '5,35p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
 [[ $# -ge 2 ]] || usage
@@ -46,6 +50,7 @@ binary="$1"; mission="$2"; shift 2
 [[ -f "$mission" ]] || die "no such mission file: $mission"
 
 speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs=""
+physics_args=()   # passed to the backend as they are; it checks them (one line, exit 2)
 ardupilot_dir="${ARDUPILOT_DIR:-}"
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
@@ -62,6 +67,7 @@ while [[ $# -gt 0 ]]; do
     --fast-boot) fast_boot="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
     --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
+    --wind|--gust|--seed|--payload-kg|--target-offset) physics_args+=("$1" "${2:?$1 needs a value}"); shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -91,6 +97,7 @@ backend_cmd=("$python" -m sparo_sim.json_backend "$(cd "$(dirname "$mission")" &
 [[ -n "$perched" ]] && backend_cmd+=(--start-perched "$perched")
 [[ -n "$events_log" ]] && backend_cmd+=(--events-log "$(cd "$(dirname "$events_log")" && pwd)/$(basename "$events_log")")
 [[ -n "$fast_boot" ]] && backend_cmd+=(--fast-boot "$fast_boot")
+(( ${#physics_args[@]} )) && backend_cmd+=("${physics_args[@]}")
 # --rate: SITL's initial frame rate; it then follows the step of our timestamps anyway.
 sitl_cmd=("$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")" --model JSON --speedup "$speedup"
           --rate "$rate" -I "$instance" --home "$home" --defaults "$defaults" --serial0 "$serial0")

@@ -1,7 +1,7 @@
 """``sparo-sim``: the simulated ArduCopter with SPARO gripper physics, over MAVLink.
 
     sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--gcs HOST:PORT] [--speedup K | --max-speed]
-              [--payload-kg M] [--wind N,E,D] [--gust STD[,TAU]] [--fault SPEC ...] [--ekf-ready-s S]
+              [--payload-kg M] [--target-offset DX,DY,DZ] [--wind N,E,D] [--gust STD[,TAU]] [--fault SPEC ...] [--ekf-ready-s S]
               [--truth-port P] [--seed N] [--param-names 4.8|legacy] [--stream-default]
     sparo-sim envelope [MISSION] --out DIR [...]     the perching envelope (sparo_sim.envelope.cli)
 
@@ -40,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--speedup", type=float, default=1.0, metavar="K", help="K x real time (default 1)")
     pace.add_argument("--max-speed", action="store_true", help="headless: as fast as possible")
-    p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
+    p.add_argument("--payload-kg", type=float, default=0.0, metavar="M",
+                   help="extra mass on top of the mission's vehicle.mass_kg (the physics only: the mission "
+                        "file, and so the application's planner, does not know it)")
+    add_target_offset_argument(p)
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
     p.add_argument("--gust", default=None, metavar="STD[,TAU]",
                    help="Gauss-Markov gusts on top of --wind: standard deviation STD m/s per axis (vertical "
@@ -63,6 +66,23 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream a default telemetry set without being asked (real ArduCopter does not)")
     json_backend.add_arguments(p)  # --ardupilot-json: serve real ArduCopter SITL as its physics
     return p
+
+
+def add_target_offset_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--target-offset", metavar="DX,DY,DZ",
+                   help="a survey error: every target of the physics is DX,DY,DZ (ENU, m) from where the "
+                        "mission file puts it; the application flies to the file's anchor")
+
+
+def physics_mission(mission, target_offset: str | None):
+    """The mission the physics is built from: the file, or its document with the targets displaced
+    (``--target-offset``). ValueError names the option and the reason."""
+    if not target_offset:
+        return mission
+    from sparo_sim.world import World, displace_targets, parse_target_offset
+
+    offset = parse_target_offset(target_offset)
+    return displace_targets(World.read_mission(mission), offset) if mission else mission
 
 
 def parse_wind(text: str) -> tuple[float, float, float]:
@@ -103,11 +123,12 @@ def main(argv=None) -> int:
             Faults().add(spec)  # validate before anything starts
         if args.speedup <= 0:
             raise ValueError("--speedup must be positive")
-    except (ValueError, FaultSpecError) as exc:
+        mission = physics_mission(args.mission, args.target_offset)
+    except (ValueError, FaultSpecError, OSError, yaml.YAMLError) as exc:
         print(f"sparo-sim: {exc}", file=sys.stderr)
         return 2
 
-    config = SimConfig(mission=args.mission, mavlink=(direction, address), truth_port=args.truth_port,
+    config = SimConfig(mission=mission, mavlink=(direction, address), truth_port=args.truth_port,
                        payload_kg=args.payload_kg, wind_ned_m_s=wind, gust_std_m_s=gust_std,
                        gust_time_constant_s=gust_tau, gcs=gcs, faults=args.fault,
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,

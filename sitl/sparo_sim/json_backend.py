@@ -456,17 +456,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main_from_args(args: argparse.Namespace) -> int:
     try:
         wind = _parse_wind(getattr(args, "wind", None) or "0,0,0")
-        from sparo_sim.cli import parse_gust
+        from sparo_sim.cli import parse_gust, physics_mission
 
         gust = parse_gust(getattr(args, "gust", None))
         if args.instance < 0:
             raise ValueError("--instance must be >= 0")
-    except ValueError as exc:
+        mission = physics_mission(getattr(args, "mission", None), getattr(args, "target_offset", None))
+    except (ValueError, OSError) as exc:
         print(f"sparo-sim: {exc}", file=sys.stderr)
         return 2
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
-    return run_json_backend(getattr(args, "mission", None), instance=args.instance,
+    return run_json_backend(mission, instance=args.instance,
                             physics_rate_hz=args.physics_rate, truth_port=getattr(args, "truth_port", None),
                             payload_kg=getattr(args, "payload_kg", 0.0) or 0.0, wind_ned_m_s=wind,
                             seed=getattr(args, "seed", 0) or 0, start_perched=args.start_perched,
@@ -491,6 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("mission", nargs="?", help="mission YAML (ENU); omitted: an empty world")
     p.add_argument("--truth-port", type=int, metavar="P", help="JSON truth channel on udp:127.0.0.1:P")
     p.add_argument("--payload-kg", type=float, default=0.0, metavar="M")
+    from sparo_sim.cli import add_target_offset_argument
+
+    add_target_offset_argument(p)
     p.add_argument("--wind", default="0,0,0", metavar="N,E,D", help="constant wind NED [m/s]")
     p.add_argument("--gust", metavar="STD[,TAU]", help="Gauss-Markov gusts on top of --wind (sparo-sim --gust)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",

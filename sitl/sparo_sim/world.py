@@ -159,6 +159,29 @@ class CylinderTarget:
         return c, math.sqrt(ex * ex + ey * ey + ez * ez)
 
 
+def displace_targets(doc: Mapping[str, Any], offset_enu_m) -> dict:
+    """The mission document with every target's ``anchor_m`` moved by ``offset_enu_m`` (ENU, m): a
+    survey error. The physics flies against the displaced world while the application keeps the
+    file it was given, so it plans to where the target was measured, not where it is."""
+    dx, dy, dz = (float(v) for v in offset_enu_m)
+    out = dict(doc)
+    out["targets"] = [{**t, "anchor_m": [float(t["anchor_m"][0]) + dx, float(t["anchor_m"][1]) + dy,
+                                         float(t["anchor_m"][2]) + dz]}
+                      for t in (doc.get("targets") or ())]
+    return out
+
+
+def parse_target_offset(text: str) -> Vec3:
+    """``--target-offset DX,DY,DZ`` (ENU, m) -> a finite triple; ValueError with the reason."""
+    try:
+        parts = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"--target-offset: {text!r} is not three numbers DX,DY,DZ (ENU, m)") from None
+    if len(parts) != 3 or not all(math.isfinite(v) for v in parts):
+        raise ValueError(f"--target-offset: {text!r} is not three finite numbers DX,DY,DZ (ENU, m)")
+    return parts  # type: ignore[return-value]
+
+
 @dataclass(frozen=True)
 class SphereObstacle:
     center_ned_m: Vec3
