@@ -94,10 +94,11 @@ def vehicle_args(setup: dict) -> tuple[str, ...]:
     """The physics' command-line options for a setup (sparo-sim and run_arducopter_json.sh alike)."""
     args: list[str] = []
     if setup["wind_mean_m_s"] > 0.0:
-        args += ["--wind", ",".join(f"{v:g}" for v in setup["wind_ned_m_s"]),
-                 "--gust", f"{setup['gust_std_m_s']:g},{GUST_TAU_S:g}"]
+        # OPTION=VALUE: a value starting with "-" would read as an option
+        args += ["--wind=" + ",".join(f"{v:g}" for v in setup["wind_ned_m_s"]),
+                 f"--gust={setup['gust_std_m_s']:g},{GUST_TAU_S:g}"]
     if any(setup["target_offset_enu_m"]):
-        args += ["--target-offset", ",".join(f"{v:g}" for v in setup["target_offset_enu_m"])]
+        args.append("--target-offset=" + ",".join(f"{v:g}" for v in setup["target_offset_enu_m"]))
     return tuple(args)
 
 
@@ -217,6 +218,7 @@ def summarise(flights: list[dict]) -> list[dict]:
             "time_to_perch_s_p50": pct([f["time_to_perch_s"] for f in flown], 0.5),
             "time_to_perch_s_p95": pct([f["time_to_perch_s"] for f in flown], 0.95),
             "misses": misses, "mission_ends": ends,
+            "load_1min_max": max((max(f["load_1min"]) for f in flown if f.get("load_1min")), default=None),
             "unsafe": [{"seed": f["seed"], "end_state": f.get("end_state"), "hazards": f.get("hazards", [])}
                        for f in flown if not f.get("safe")],
             "errors": [{"seed": f["seed"], "error": f["error"]} for f in fs if f.get("error")],
@@ -256,7 +258,8 @@ def markdown(meta: dict, cells: list[dict]) -> str:
     out += ["", "## How the missions ended", ""]
     for c in cells:
         ends = ", ".join(f"{k} ×{v}" for k, v in sorted(c["mission_ends"].items(), key=lambda kv: -kv[1]))
-        out.append(f"- {c['condition']} / {c['vehicle']}: {ends or '—'}")
+        load = "" if c.get("load_1min_max") is None else f" (load average up to {c['load_1min_max']:.1f})"
+        out.append(f"- {c['condition']} / {c['vehicle']}: {ends or '—'}{load}")
     bad = [(c, u) for c in cells for u in c["unsafe"]] + [(c, e) for c in cells for e in c["errors"]]
     out += ["", "## Unsafe ends and broken runs", ""]
     out += ["None."] if not bad else [f"- {c['condition']} / {c['vehicle']} seed {u['seed']}: "
@@ -280,8 +283,11 @@ def fly(condition: str, vehicle: str, index: int, base_seed: int, mission: Path,
     flown_mission = mission_with_payload(mission, setup["payload_kg"], work)
     run = Run("none", "takeoff", index, seed, work / condition / vehicle / f"run{index}", vehicle,
               slot=slot, vehicle_args=vehicle_args(setup), fault_def=NO_FAULT)
+    load_before = os.getloadavg()[0]
     rec = fly_one(run, flown_mission, cfg)
-    rec.update(condition=condition, setup=setup, mission=str(flown_mission))
+    # the flights stream by the wall clock: on an overloaded machine the simulation falls behind it
+    rec.update(condition=condition, setup=setup, mission=str(flown_mission),
+               load_1min=[round(load_before, 2), round(os.getloadavg()[0], 2)])
     if not rec.get("error"):
         try:
             rec.update(analyse(rec, flown_mission, setup))
@@ -304,6 +310,8 @@ def main(argv=None) -> int:
     p.add_argument("--conditions", default=",".join(CONDITIONS))
     p.add_argument("--vehicles", default=",".join(VEHICLES))
     p.add_argument("--runs", type=int, default=2, help="seeded flights per condition and autopilot (default 2)")
+    p.add_argument("--first-index", type=int, default=0,
+                   help="the index of the first flight per condition (more seeds later: --render merges)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--parallel", type=int, default=1, choices=(1, 2), help="flights at once (at most 2)")
     p.add_argument("--arducopter", default=os.environ.get("ARDUCOPTER") or
@@ -337,7 +345,8 @@ def main(argv=None) -> int:
         raise SystemExit(f"perch_success: --mission: no such file: {mission}")
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="perch-success-"))
     work.mkdir(parents=True, exist_ok=True)
-    jobs = [(c, v, i) for i in range(args.runs) for c in conditions for v in vehicles]
+    jobs = [(c, v, i) for i in range(args.first_index, args.first_index + args.runs) for c in conditions
+            for v in vehicles]
     print(f"perch success: {len(jobs)} flights, {args.parallel} at once, logs in {work}", flush=True)
     t0 = time.monotonic()
     load0 = " ".join(f"{x:.2f}" for x in os.getloadavg())

@@ -10,7 +10,15 @@ GUIDED, takes off to 2 m and then, one at a time:
 - guid_timeout: a 1 m/s velocity target sent once; how long the vehicle keeps moving;
 - brake: flying north at 2 m/s (velocity targets at 20 Hz), then BRAKE: stopping time and distance;
 - land: LAND from 2 m: mean descent rate, touchdown, touchdown to disarm;
-- gcs_failsafe: after a new takeoff, our heartbeats stop: time until the autopilot is in LAND.
+- gcs_failsafe: after a new takeoff, our heartbeats stop: time until the autopilot is in LAND;
+- lean_accel_step: in a position hold at 2 m, GUIDED acceleration targets (position and velocity
+  ignored) of +2 m/s^2 north for 1 s, then -2 m/s^2 for 1 s: the pitch (ATTITUDE, 100 Hz) against
+  the lean that acceleration needs, atan(a/g) = 11.5 deg, on both edges;
+- lean_attitude_step: SET_ATTITUDE_TARGET (GUID_OPTIONS bit 3: thrust) pitch -10 deg for 0.8 s,
+  then +10 deg for 0.8 s, then level: the pitch against the commanded one, on both edges.
+
+Each step edge: the delay to 10 / 50 / 90 % of the commanded change, the overshoot past it, and
+the time series (command and response) in the JSON (`--only lean` flies just the two lean steps).
 
 Writes `<out>.json` and `<out>.md` side by side. Runs at 1x real time (the JSON backend fast-boots).
 """
@@ -57,6 +65,9 @@ class Probe:
         self.heartbeats = True
         self.last_heartbeat_s = math.nan
         self.texts: list[str] = []
+        # (wall t, roll, pitch, pitch command, the autopilot's time_boot) of each ATTITUDE while recording
+        self.recording: list[tuple[float, float, float, float, float]] | None = None
+        self.pitch_cmd_rad = 0.0
         self._stop = threading.Event()
         self._rx = threading.Thread(target=self._receive, daemon=True)
         self._hb = threading.Thread(target=self._heartbeat, daemon=True)
@@ -66,7 +77,7 @@ class Probe:
         self.mav.wait_heartbeat(timeout=timeout_s)
         self._rx.start()
         self._hb.start()
-        for msg_id, hz in ((32, 50), (30, 50), (1, 4), (245, 4)):   # LOCAL_POSITION_NED, ATTITUDE, ...
+        for msg_id, hz in ((32, 50), (30, 100), (1, 4), (245, 4)):   # LOCAL_POSITION_NED, ATTITUDE, ...
             self.command(511, msg_id, 1e6 / hz)
 
     def _receive(self) -> None:
@@ -78,6 +89,9 @@ class Probe:
             with self.lock:
                 if t == "LOCAL_POSITION_NED":
                     self.pos, self.vel = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
+                elif t == "ATTITUDE" and self.recording is not None:
+                    self.recording.append((time.monotonic(), m.roll, m.pitch, self.pitch_cmd_rad,
+                                           m.time_boot_ms * 1e-3))
                 elif t == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
                     self.mode, self.armed = m.custom_mode, bool(m.base_mode & 128)
                 elif t == "STATUSTEXT":
@@ -216,11 +230,128 @@ class Probe:
         return {"last_heartbeat_to_land_s": to_land}
 
 
-def start_vehicle(vehicle: str, mission: Path, workdir: Path, arducopter: str | None):
+    # -- the lean steps ---------------------------------------------------------------------------
+    def accel(self, an: float, ae: float) -> None:
+        """A GUIDED acceleration-only target (position, velocity, yaw and yaw rate ignored)."""
+        self.mav.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b110000111111, 0, 0, 0, 0, 0, 0,
+                                                        an, ae, 0, 0, 0)
+
+    def attitude(self, pitch_rad: float, thrust: float) -> None:
+        """SET_ATTITUDE_TARGET: level roll, this pitch, heading north, normalised thrust (rates ignored)."""
+        q = [math.cos(pitch_rad / 2.0), 0.0, math.sin(pitch_rad / 2.0), 0.0]
+        self.mav.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q, 0, 0, 0, thrust)
+
+    def _record(self, schedule, send, period_s: float = 0.02) -> list[tuple]:
+        """Fly `schedule` [(duration s, pitch command rad, send argument)], sending `send(arg)` every
+        period; returns the ATTITUDE samples with the pitch command in force at each."""
+        self.recording = []
+        for duration, pitch_cmd, arg in schedule:
+            self.pitch_cmd_rad = pitch_cmd
+            t_end = time.monotonic() + duration
+            while time.monotonic() < t_end:
+                send(arg)
+                time.sleep(period_s)
+        rec, self.recording = self.recording, None
+        self.hold_here()
+        time.sleep(3.0)
+        return rec
+
+    def lean_accel_step(self, accel_m_s2: float = 2.0) -> dict:
+        self.hold_here()
+        time.sleep(3.0)
+        lean = math.atan(accel_m_s2 / 9.80665)     # the pitch (nose down) that accelerates north
+        rec = self._record([(0.5, 0.0, 0.0), (1.0, -lean, accel_m_s2), (1.0, lean, -accel_m_s2),
+                            (0.5, 0.0, 0.0)], lambda a: self.accel(a, 0.0))
+        return step_figures(rec, "accel")
+
+    def lean_attitude_step(self, pitch_deg: float = 10.0, hover_thrust: float = 0.39) -> dict:
+        self.hold_here()
+        time.sleep(3.0)
+        th = math.radians(pitch_deg)
+        thrust = hover_thrust / math.cos(th)
+        rec = self._record([(0.5, 0.0, (0.0, hover_thrust)), (0.8, -th, (-th, thrust)), (0.8, th, (th, thrust)),
+                            (0.5, 0.0, (0.0, hover_thrust))], lambda a: self.attitude(*a))
+        return step_figures(rec, "attitude")
+
+
+def step_figures(rec: list[tuple], what: str) -> dict:
+    """Delay to 10/50/90 % of each commanded pitch change and the overshoot past it [deg], from the
+    ATTITUDE samples (t, roll, pitch, command, time_boot). Also how the autopilot's clock kept up
+    with the wall clock the commands were sent by (a lockstep simulator that falls behind adds lag)."""
+    out: dict = {"samples": [[round(t - rec[0][0], 3), round(math.degrees(r), 3), round(math.degrees(p), 3),
+                              round(math.degrees(c), 3), round(b - rec[0][4], 3)] for t, r, p, c, b in rec]
+                 if rec else []}
+    if len(rec) > 10:
+        lag = [(t - rec[0][0]) - (b - rec[0][4]) for t, _, _, _, b in rec]     # wall minus autopilot time
+        out[f"{what}_clock_behind_max_s"] = round(max(lag) - min(lag[:5]), 3)
+        out[f"{what}_telemetry_period_s"] = round((rec[-1][0] - rec[0][0]) / (len(rec) - 1), 4)
+    edges = [i for i in range(1, len(rec)) if rec[i][3] != rec[i - 1][3]]
+    for k, i in enumerate(edges[:2]):           # the first two edges: 0 -> -lean, -lean -> +lean
+        t0, before, after = rec[i][0], rec[i - 1][3], rec[i][3]
+        p0 = rec[i - 1][2]
+        span = after - before
+        end = edges[k + 1] if k + 1 < len(edges) else len(rec)
+        window = rec[i:end]
+        name = f"{what}_edge{k + 1}"
+        for frac in (0.1, 0.5, 0.9):
+            hit = next((t for t, _, p, _, _ in window if (p - p0) / span >= frac), None)
+            out[f"{name}_t{int(frac * 100)}_s"] = None if hit is None else round(hit - t0, 3)
+        peak = max(((p - p0) / span for _, _, p, _, _ in window), default=math.nan)
+        out[f"{name}_overshoot_pct"] = round(100.0 * (peak * span + p0 - after) / span, 1)
+        out[f"{name}_command_deg"] = round(math.degrees(after), 2)
+    return out
+
+
+def approach_lean_lag(flight_jsonl: Path, max_lag_s: float = 0.5) -> dict:
+    """From a mission's flight.jsonl: the delay between the acceleration the approach commanded (the
+    PVA setpoints' feed-forward) and the one the vehicle's lean gives, g * tan(tilt) from the
+    telemetry quaternion - the lag that best lines the two up, over approach and the first 0.5 s of
+    perch - with the RMS left at that lag, the peaks, and the position and velocity RMS against
+    the setpoints. The same figures for both autopilots tell where in the chain they differ."""
+    import numpy as np
+
+    sp, tm, phases = [], [], []
+    for line in Path(flight_jsonl).read_text().splitlines():
+        r = json.loads(line)
+        if r.get("kind") == "setpoint" and r.get("type") == "pva":
+            sp.append((r["t"], *r["a"][:2], *r["v"], *r["p"]))
+        elif r.get("kind") == "telemetry" and "q" in r:
+            w, x, y, z = r["q"]              # body FLU -> ENU: the thrust axis in the world
+            axis = (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
+            tm.append((r["t"], 9.80665 * axis[0] / axis[2], 9.80665 * axis[1] / axis[2], *r["v"], *r["p"]))
+        elif r.get("kind") == "phase":
+            phases.append((r["t"], r["phase"]))
+    start = next((t for t, p in phases if p == "approach"), None)
+    end = next((t for t, p in phases if p == "perch" and start is not None and t > start), None)
+    if start is None or end is None or len(sp) < 10 or len(tm) < 10:
+        return {"error": "no approach and perch with setpoints and telemetry in the log"}
+    S, T = np.array(sp), np.array(tm)
+    grid = np.arange(start, end + 0.5, 0.005)
+
+    def at(rows, col, shift=0.0):
+        return np.interp(grid + shift, rows[:, 0], rows[:, col])
+
+    a_cmd = np.stack([at(S, 1), at(S, 2)], 1)
+    fits = []
+    for lag in np.arange(0.0, max_lag_s, 0.005):
+        a_meas = np.stack([at(T, 1, lag), at(T, 2, lag)], 1)
+        fits.append((float(np.sqrt(np.mean(np.sum((a_meas - a_cmd) ** 2, 1)))), float(lag)))
+    rms, lag = min(fits)
+    a0 = np.stack([at(T, 1), at(T, 2)], 1)
+    v_err = np.stack([at(T, c) - at(S, c) for c in (3, 4, 5)], 1)
+    p_err = np.stack([at(T, c) - at(S, c) for c in (6, 7, 8)], 1)
+    return {"lean_lag_s": round(lag, 3), "accel_rms_at_lag_m_s2": round(rms, 3),
+            "accel_cmd_peak_m_s2": round(float(np.max(np.linalg.norm(a_cmd, axis=1))), 3),
+            "accel_lean_peak_m_s2": round(float(np.max(np.linalg.norm(a0, axis=1))), 3),
+            "vel_rms_m_s": round(float(np.sqrt(np.mean(np.sum(v_err ** 2, 1)))), 3),
+            "pos_rms_m": round(float(np.sqrt(np.mean(np.sum(p_err ** 2, 1)))), 3)}
+
+
+def start_vehicle(vehicle: str, mission: Path, workdir: Path, arducopter: str | None, sim_args=()):
     port = 14590
     if vehicle == "sim":
         cmd = [str(Path(sys.executable).parent / "sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{port}",
-               "--ekf-ready-s", "2"]
+               "--ekf-ready-s", "2", *sim_args]
         env = None
     else:
         cmd = ["bash", str(ROOT / "sitl" / "run_arducopter_json.sh"), arducopter, str(mission), "--instance", "5",
@@ -232,12 +363,12 @@ def start_vehicle(vehicle: str, mission: Path, workdir: Path, arducopter: str | 
     return proc, f"udpin:127.0.0.1:{port}"
 
 
-def probe(vehicle: str, arducopter: str | None) -> dict:
+def probe(vehicle: str, arducopter: str | None, only: str = "all", sim_args=()) -> dict:
     with tempfile.TemporaryDirectory(prefix=f"probe-{vehicle}-") as tmp:
         workdir = Path(tmp)
         mission = workdir / "probe.yaml"
         mission.write_text(MISSION)
-        proc, url = start_vehicle(vehicle, mission, workdir, arducopter)
+        proc, url = start_vehicle(vehicle, mission, workdir, arducopter, sim_args)
         p = Probe(url)
         out: dict = {}
         try:
@@ -245,11 +376,16 @@ def probe(vehicle: str, arducopter: str | None) -> dict:
             if vehicle == "sim":        # the emulator ships its defaults; set what the real one has from our .parm
                 _configure(p)
             out["takeoff"] = p.arm_and_take_off(2.0)
-            out["guid_timeout"] = p.guid_timeout()
-            out["brake"] = p.brake(2.0)
+            if only in ("all", "lean"):
+                out["lean_accel_step"] = p.lean_accel_step(2.0)
+                out["lean_attitude_step"] = p.lean_attitude_step(10.0)
+            if only == "all":
+                out["guid_timeout"] = p.guid_timeout()
+                out["brake"] = p.brake(2.0)
             out["land"] = p.land()
-            out["takeoff_2"] = p.arm_and_take_off(2.0)
-            out["gcs_failsafe"] = p.gcs_failsafe()
+            if only == "all":
+                out["takeoff_2"] = p.arm_and_take_off(2.0)
+                out["gcs_failsafe"] = p.gcs_failsafe()
         except Exception as exc:  # noqa: BLE001 - a failed probe is reported with what it had
             out["error"] = f"{type(exc).__name__}: {exc}"
         finally:
@@ -276,11 +412,11 @@ def markdown(results: dict) -> str:
              "`bench/probe_autopilot.py`: a raw pymavlink companion (sysid 1), GUIDED, 1x real time.", "",
              "| measurement | emulated | ArduCopter 4.8 |", "|---|---|---|"]
     sim, real = results.get("sim", {}), results.get("arducopter", {})
-    for group in ("takeoff", "guid_timeout", "brake", "land", "gcs_failsafe"):
-        keys = sorted(set(sim.get(group, {})) | set(real.get(group, {})))
+    for group in ("takeoff", "guid_timeout", "brake", "land", "gcs_failsafe", "lean_accel_step", "lean_attitude_step"):
+        keys = sorted((set(sim.get(group, {})) | set(real.get(group, {}))) - {"samples"})
         for k in keys:
             e, r = sim.get(group, {}).get(k), real.get(group, {}).get(k)
-            f = (lambda v: "-" if v is None else f"{v:.2f}")
+            f = (lambda v: "-" if v is None else (f"{v:.3f}" if group.startswith("lean") else f"{v:.2f}"))
             lines.append(f"| {group}: {k} | {f(e)} | {f(r)} |")
     for v in ("sim", "arducopter"):
         if results.get(v, {}).get("error"):
@@ -293,7 +429,16 @@ def main(argv=None) -> int:
     ap.add_argument("--arducopter", default=os.environ.get("ARDUCOPTER"))
     ap.add_argument("--vehicles", nargs="+", default=["sim", "arducopter"])
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "autopilot_probe"))
+    ap.add_argument("--only", choices=("all", "lean"), default="all",
+                    help="lean: take off, the two lean steps, land (the other figures kept from before)")
+    ap.add_argument("--sim-args", default="", help="extra sparo-sim options (the emulator's candidates)")
+    ap.add_argument("--flight-logs", nargs="+", metavar="FLIGHT_JSONL",
+                    help="only print the approach's lean lag from these flights' logs (approach_lean_lag)")
     args = ap.parse_args(argv)
+    if args.flight_logs:
+        for path in args.flight_logs:
+            print(path, json.dumps(approach_lean_lag(Path(path))))
+        return 0
     out = Path(args.out)
     # a vehicle not probed this time keeps its earlier figures (e.g. re-probe only the emulator)
     try:
@@ -304,7 +449,8 @@ def main(argv=None) -> int:
         if v == "arducopter" and not args.arducopter:
             continue
         print(f"probing {v} ...", flush=True)
-        results[v] = probe(v, args.arducopter)
+        got = probe(v, args.arducopter, args.only, args.sim_args.split())
+        results[v] = {**results.get(v, {}), **got} if args.only != "all" else got
         print(json.dumps(results[v], indent=1), flush=True)
     out.with_suffix(".json").write_text(json.dumps(results, indent=1) + "\n")
     out.with_suffix(".md").write_text(markdown(results))

@@ -67,7 +67,9 @@ while [[ $# -gt 0 ]]; do
     --fast-boot) fast_boot="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
     --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
-    --wind|--gust|--seed|--payload-kg|--target-offset) physics_args+=("$1" "${2:?$1 needs a value}"); shift ;;
+    # as OPTION=VALUE for the backend: a value starting with "-" (a wind from the north) is not an option
+    --wind|--gust|--seed|--payload-kg|--target-offset) physics_args+=("$1=${2:?$1 needs a value}"); shift ;;
+    --wind=*|--gust=*|--seed=*|--payload-kg=*|--target-offset=*) physics_args+=("$1") ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
