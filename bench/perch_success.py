@@ -281,8 +281,9 @@ def fly(condition: str, vehicle: str, index: int, base_seed: int, mission: Path,
     seed = run_seed(base_seed, condition, "perch", index)
     setup = condition_setup(condition, seed)
     flown_mission = mission_with_payload(mission, setup["payload_kg"], work)
+    extra = tuple(cfg.sim_args.split()) if vehicle == "sim" and getattr(cfg, "sim_args", "") else ()
     run = Run("none", "takeoff", index, seed, work / condition / vehicle / f"run{index}", vehicle,
-              slot=slot, vehicle_args=vehicle_args(setup), fault_def=NO_FAULT)
+              slot=slot, vehicle_args=vehicle_args(setup) + extra, fault_def=NO_FAULT)
     load_before = os.getloadavg()[0]
     rec = fly_one(run, flown_mission, cfg)
     # the flights stream by the wall clock: on an overloaded machine the simulation falls behind it
@@ -317,6 +318,8 @@ def main(argv=None) -> int:
     p.add_argument("--arducopter", default=os.environ.get("ARDUCOPTER") or
                    str(Path.home() / ".cache/ardupilot/ardupilot/build/sitl/bin/arducopter"))
     p.add_argument("--instance-base", type=int, default=INSTANCE_BASE, help="ArduCopter -I of the first slot")
+    p.add_argument("--sim-args", default="", metavar="'ARGS'",
+                   help="extra sparo-sim options for the emulator's flights (e.g. '--lean-shaping-speed=0.6')")
     p.add_argument("--out", default=str(ROOT / "bench" / "results"))
     p.add_argument("--name", default="perch_success")
     p.add_argument("--work", help="where the flights' logs go (default: a new temp directory, kept)")

@@ -139,7 +139,7 @@ class Probe:
 
     # -- procedures -------------------------------------------------------------------------------
     def arm_and_take_off(self, alt_m: float = 2.0) -> dict:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 240   # ArduCopter's estimator boot: ~1 min, longer on a loaded machine
         while self.mode != GUIDED:      # GUIDED needs a position estimate: retry while it converges
             self.set_mode(GUIDED)
             time.sleep(1.0)

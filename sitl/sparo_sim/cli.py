@@ -58,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimate-error", type=float, default=DEFAULT_RMS_M, metavar="M",
                    help=f"RMS of the autopilot's position-estimate error [m] (default {DEFAULT_RMS_M:g}, "
                         "as ArduCopter's EKF3 over this physics; 0: fly on the truth)")
+    p.add_argument("--lean-shaping-speed", type=float, default=SimConfig.lean_shaping_speed, metavar="K",
+                   help="shape the roll/pitch attitude target K times as fast as ATC_INPUT_TC and ATC_ACC_*_MAX "
+                        f"say (default {SimConfig.lean_shaping_speed:g}: as written; 0.6 is ArduCopter 4.8 SITL's "
+                        "lean response, measured by bench/probe_autopilot.py --only lean)")
     p.add_argument("--events-log", metavar="FILE",
                    help="append the gripper's and collisions' events as JSON lines (sim and wall time)")
     p.add_argument("--param-names", choices=(NAMES_4_8, NAMES_LEGACY), default=NAMES_4_8,
@@ -123,6 +127,8 @@ def main(argv=None) -> int:
             Faults().add(spec)  # validate before anything starts
         if args.speedup <= 0:
             raise ValueError("--speedup must be positive")
+        if not 0.1 <= args.lean_shaping_speed <= 10.0:
+            raise ValueError("--lean-shaping-speed: must be between 0.1 and 10")
         mission = physics_mission(args.mission, args.target_offset)
     except (ValueError, FaultSpecError, OSError, yaml.YAMLError) as exc:
         print(f"sparo-sim: {exc}", file=sys.stderr)
@@ -134,7 +140,7 @@ def main(argv=None) -> int:
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
                        stream_default=args.stream_default,
                        origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log,
-                       estimate_error_m=max(0.0, args.estimate_error))
+                       estimate_error_m=max(0.0, args.estimate_error), lean_shaping_speed=args.lean_shaping_speed)
     try:
         sim = Simulator(config)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:

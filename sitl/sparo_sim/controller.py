@@ -231,6 +231,9 @@ class ControllerParams:
     accel_rp_max_rad_s2: float = math.radians(1100.0)  # ATC_ACCEL_R_MAX 110000 cdeg/s/s
     accel_yaw_max_rad_s2: float = math.radians(270.0)  # ATC_ACCEL_Y_MAX 27000 cdeg/s/s
     input_tc_s: float = 0.15                # ATC_INPUT_TC
+    # How fast the roll/pitch attitude target is shaped, relative to ATC_INPUT_TC and ATC_ACC_*_MAX
+    # as written (1: as the parameters say). See ``_input_euler``.
+    lean_shaping_speed: float = 1.0
     rate_rp_max_rad_s: float = math.radians(360.0)
     yaw_rate_max_rad_s: float = math.radians(90.0)     # yaw rate limit for commanded and shaped yaw
     # rate PIDs (normalised output)
@@ -490,8 +493,12 @@ class CopterController:
         et, er = self._euler_target, self._euler_rate_target
         acc_rp = p.accel_rp_max_rad_s2
         acc_y = p.accel_yaw_max_rad_s2
-        er[0] = input_shaping_angle(wrap_pi(roll_t - et[0]), p.input_tc_s, acc_rp, er[0], 0.0, p.rate_rp_max_rad_s, dt_s)
-        er[1] = input_shaping_angle(wrap_pi(pitch_t - et[1]), p.input_tc_s, acc_rp, er[1], 0.0, p.rate_rp_max_rad_s, dt_s)
+        # the roll/pitch target is shaped on a clock running at lean_shaping_speed: its rate scales by
+        # k, its angular acceleration by k^2 (a time dilation 1/k of the whole lean response)
+        k = p.lean_shaping_speed
+        dt_rp = dt_s * k
+        er[0] = input_shaping_angle(wrap_pi(roll_t - et[0]), p.input_tc_s, acc_rp, er[0], 0.0, p.rate_rp_max_rad_s, dt_rp)
+        er[1] = input_shaping_angle(wrap_pi(pitch_t - et[1]), p.input_tc_s, acc_rp, er[1], 0.0, p.rate_rp_max_rad_s, dt_rp)
         if yaw_angle is not None:
             ff = 0.0 if yaw_rate is None else float(yaw_rate)
             er[2] = input_shaping_angle(wrap_pi(float(yaw_angle) - et[2]), p.input_tc_s, acc_y, er[2], ff,
@@ -502,17 +509,18 @@ class CopterController:
         else:
             er[2] = input_shaping_angle(wrap_pi(self._yaw_hold - et[2]), p.input_tc_s, acc_y, er[2], 0.0,
                                         p.yaw_rate_max_rad_s, dt_s)
-        for i in range(3):
-            et[i] += er[i] * dt_s
-        et[2] = wrap_pi(et[2])
+        et[0] += er[0] * dt_rp
+        et[1] += er[1] * dt_rp
+        et[2] = wrap_pi(et[2] + er[2] * dt_s)
         if yaw_angle is not None or yaw_rate is not None:
             self._yaw_hold = et[2]
         # euler rate -> body-frame angular velocity feed-forward (at the target attitude)
         sr, cr = math.sin(et[0]), math.cos(et[0])
         sp, cp = math.sin(et[1]), math.cos(et[1])
-        self._ang_vel_target = (er[0] - sp * er[2],
-                                cr * er[1] + sr * cp * er[2],
-                                -sr * er[1] + cr * cp * er[2])
+        r_rate, p_rate = k * er[0], k * er[1]       # how fast the target really moves
+        self._ang_vel_target = (r_rate - sp * er[2],
+                                cr * p_rate + sr * cp * er[2],
+                                -sr * p_rate + cr * cp * er[2])
         self._att_target = quat_from_euler(et[0], et[1], et[2])
 
     def _input_rate_bf(self, dt_s, rates) -> None:

@@ -44,6 +44,13 @@ class SimConfig:
     # RMS [m] of the autopilot's position-estimate error (sparo_sim.estimate; 0: flies on the truth).
     # The command line uses the value measured on ArduCopter 4.8's EKF3, in-process tests the truth.
     estimate_error_m: float = 0.0
+    # ControllerParams.lean_shaping_speed of the emulated autopilot (1: ATC_INPUT_TC and ATC_ACC_P_MAX
+    # as written). ArduCopter 4.8 SITL shapes its roll/pitch attitude target (ATTITUDE_TARGET) at
+    # ~0.6 of that rate while its body follows the target as closely as ours does; 0.6 reproduces its
+    # 10-degree attitude step and brings the approach RMS within 1.3x of the real code's, but makes
+    # BRAKE's tail and a velocity step worse (README, "What still differs"): not the default until
+    # the reason in ArduCopter's code is found.
+    lean_shaping_speed: float = 1.0
 
 
 def controller_params(params: ParamTable, base=None):
@@ -69,7 +76,7 @@ def wind_params(fault: tuple[float, float, float, float, float]):
 
 class Simulator:
     def __init__(self, config: SimConfig | None = None, *, physics=None, controller=None):
-        from sparo_sim.controller import CopterController
+        from sparo_sim.controller import ControllerParams, CopterController
         from sparo_sim.physics import Physics, WindParams
 
         self.config = config = config or SimConfig()
@@ -98,7 +105,12 @@ class Simulator:
         self.physics.reset((0.0, 0.0, 0.0), 0.0, new_flight=False)
         params = ParamTable(config.param_names)
         params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
-        self.controller = controller if controller is not None else CopterController(controller_params(params))
+        if controller is None:
+            from dataclasses import replace
+
+            base = replace(ControllerParams(), lean_shaping_speed=config.lean_shaping_speed)
+            controller = CopterController(controller_params(params, base))
+        self.controller = controller
         self._params_version = params.version
         self.link = None
         if config.mavlink is not None:
