@@ -68,6 +68,7 @@ class Probe:
         # (wall t, roll, pitch, pitch command, the autopilot's time_boot) of each ATTITUDE while recording
         self.recording: list[tuple[float, float, float, float, float]] | None = None
         self.pitch_cmd_rad = 0.0
+        self.target_pitch_rad = math.nan     # the autopilot's own shaped attitude target (ATTITUDE_TARGET)
         self._stop = threading.Event()
         self._rx = threading.Thread(target=self._receive, daemon=True)
         self._hb = threading.Thread(target=self._heartbeat, daemon=True)
@@ -77,7 +78,9 @@ class Probe:
         self.mav.wait_heartbeat(timeout=timeout_s)
         self._rx.start()
         self._hb.start()
-        for msg_id, hz in ((32, 50), (30, 100), (1, 4), (245, 4)):   # LOCAL_POSITION_NED, ATTITUDE, ...
+        # LOCAL_POSITION_NED, ATTITUDE, SYS_STATUS, EXTENDED_SYS_STATE, ATTITUDE_TARGET (ArduCopter's
+        # shaped attitude target; the emulator does not send it)
+        for msg_id, hz in ((32, 50), (30, 100), (1, 4), (245, 4), (83, 100)):
             self.command(511, msg_id, 1e6 / hz)
 
     def _receive(self) -> None:
@@ -91,7 +94,10 @@ class Probe:
                     self.pos, self.vel = (m.x, m.y, m.z), (m.vx, m.vy, m.vz)
                 elif t == "ATTITUDE" and self.recording is not None:
                     self.recording.append((time.monotonic(), m.roll, m.pitch, self.pitch_cmd_rad,
-                                           m.time_boot_ms * 1e-3))
+                                           m.time_boot_ms * 1e-3, self.target_pitch_rad))
+                elif t == "ATTITUDE_TARGET":
+                    w, x, y, z = m.q
+                    self.target_pitch_rad = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
                 elif t == "HEARTBEAT" and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
                     self.mode, self.armed = m.custom_mode, bool(m.base_mode & 128)
                 elif t == "STATUSTEXT":
@@ -279,10 +285,11 @@ def step_figures(rec: list[tuple], what: str) -> dict:
     ATTITUDE samples (t, roll, pitch, command, time_boot). Also how the autopilot's clock kept up
     with the wall clock the commands were sent by (a lockstep simulator that falls behind adds lag)."""
     out: dict = {"samples": [[round(t - rec[0][0], 3), round(math.degrees(r), 3), round(math.degrees(p), 3),
-                              round(math.degrees(c), 3), round(b - rec[0][4], 3)] for t, r, p, c, b in rec]
-                 if rec else []}
+                              round(math.degrees(c), 3), round(b - rec[0][4], 3),
+                              None if math.isnan(tp) else round(math.degrees(tp), 3)]
+                             for t, r, p, c, b, tp in rec] if rec else []}
     if len(rec) > 10:
-        lag = [(t - rec[0][0]) - (b - rec[0][4]) for t, _, _, _, b in rec]     # wall minus autopilot time
+        lag = [(t - rec[0][0]) - (b - rec[0][4]) for t, _, _, _, b, _ in rec]     # wall minus autopilot time
         out[f"{what}_clock_behind_max_s"] = round(max(lag) - min(lag[:5]), 3)
         out[f"{what}_telemetry_period_s"] = round((rec[-1][0] - rec[0][0]) / (len(rec) - 1), 4)
     edges = [i for i in range(1, len(rec)) if rec[i][3] != rec[i - 1][3]]
@@ -294,9 +301,14 @@ def step_figures(rec: list[tuple], what: str) -> dict:
         window = rec[i:end]
         name = f"{what}_edge{k + 1}"
         for frac in (0.1, 0.5, 0.9):
-            hit = next((t for t, _, p, _, _ in window if (p - p0) / span >= frac), None)
+            hit = next((t for t, _, p, _, _, _ in window if (p - p0) / span >= frac), None)
             out[f"{name}_t{int(frac * 100)}_s"] = None if hit is None else round(hit - t0, 3)
-        peak = max(((p - p0) / span for _, _, p, _, _ in window), default=math.nan)
+            # the same for the autopilot's shaped target, where it tells (ArduCopter)
+            tp0 = rec[i - 1][5]
+            if not math.isnan(tp0):
+                hit = next((t for t, _, _, _, _, tp in window if (tp - tp0) / span >= frac), None)
+                out[f"{name}_target_t{int(frac * 100)}_s"] = None if hit is None else round(hit - t0, 3)
+        peak = max(((p - p0) / span for _, _, p, _, _, _ in window), default=math.nan)
         out[f"{name}_overshoot_pct"] = round(100.0 * (peak * span + p0 - after) / span, 1)
         out[f"{name}_command_deg"] = round(math.degrees(after), 2)
     return out
@@ -450,7 +462,8 @@ def main(argv=None) -> int:
             continue
         print(f"probing {v} ...", flush=True)
         got = probe(v, args.arducopter, args.only, args.sim_args.split())
-        results[v] = {**results.get(v, {}), **got} if args.only != "all" else got
+        kept = {k: x for k, x in results.get(v, {}).items() if k != "error"}
+        results[v] = {**kept, **got} if args.only != "all" else got
         print(json.dumps(results[v], indent=1), flush=True)
     out.with_suffix(".json").write_text(json.dumps(results, indent=1) + "\n")
     out.with_suffix(".md").write_text(markdown(results))
