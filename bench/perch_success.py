@@ -43,6 +43,7 @@ import os
 import platform
 import random
 import re
+import signal
 import sys
 import tempfile
 import threading
@@ -281,6 +282,11 @@ def fly(condition: str, vehicle: str, index: int, base_seed: int, mission: Path,
     seed = run_seed(base_seed, condition, "perch", index)
     setup = condition_setup(condition, seed)
     flown_mission = mission_with_payload(mission, setup["payload_kg"], work)
+    if vehicle == "arducopter":
+        leftovers = reap_leftover_backends(work, cfg.instance_base + slot)
+        if leftovers:
+            print(f"perch success: killed leftover JSON backend(s) {leftovers} of instance "
+                  f"{cfg.instance_base + slot}", file=sys.stderr, flush=True)
     extra = tuple(cfg.sim_args.split()) if vehicle == "sim" and getattr(cfg, "sim_args", "") else ()
     run = Run("none", "takeoff", index, seed, work / condition / vehicle / f"run{index}", vehicle,
               slot=slot, vehicle_args=vehicle_args(setup) + extra, fault_def=NO_FAULT)
@@ -295,6 +301,34 @@ def fly(condition: str, vehicle: str, index: int, base_seed: int, mission: Path,
         except Exception as exc:  # noqa: BLE001 - an unreadable flight is a result too
             rec["error"] = f"analysis: {type(exc).__name__}: {exc}"
     return rec
+
+
+def reap_leftover_backends(work: Path, instance: int) -> list[int]:
+    """Kill JSON backends of an earlier flight of this benchmark (its work directory in their
+    command line) still holding this slot's ArduPilot instance: the next flight could not bind
+    its port. Only our own processes, by id. Returns their ids."""
+    killed = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            cmd = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        words = [c.decode(errors="replace") for c in cmd]
+        if "sparo_sim.json_backend" in words and any(str(work) in w for w in words) and \
+                any(a == "--instance" and b == str(instance) for a, b in zip(words, words[1:])):
+            try:
+                os.kill(int(proc.name), signal.SIGINT)
+                killed.append(int(proc.name))
+            except (ProcessLookupError, PermissionError):
+                pass
+    if killed:
+        time.sleep(2.0)
+        for pid in killed:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    return killed
 
 
 def parse_list(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -326,6 +360,10 @@ def main(argv=None) -> int:
     p.add_argument("--render", nargs="+", metavar="JSON", help="only write the table again from earlier results "
                    "(flights of several files are merged; a later one replaces an earlier one of the same key)")
     args = p.parse_args(argv)
+    # Started from a non-interactive shell in the background, this process (and so every vehicle
+    # script it starts) would ignore SIGINT: run_arducopter_json.sh could then not stop its backend
+    # and SITL, which kept the slot's ports for the next flight. A handler is not inherited as "ignore".
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.render:
         merged: dict[tuple, dict] = {}
         metas = []
@@ -333,8 +371,15 @@ def main(argv=None) -> int:
             data = json.loads(Path(path).read_text())
             metas.append(data["meta"])
             for f in data["flights"]:
-                merged[(f["condition"], f["vehicle"], f["index"])] = f
-        meta = dict(metas[-1], flights=len(merged), wall_s=sum(m.get("wall_s", 0.0) for m in metas))
+                key = (f["condition"], f["vehicle"], f["index"])
+                if f.get("error") and key in merged and not merged[key].get("error"):
+                    continue        # a broken run does not replace a flown one
+                merged[key] = f
+        meta = dict(metas[-1], flights=len(merged), wall_s=sum(m.get("wall_s", 0.0) for m in metas),
+                    command=" + ".join(m.get("command", "?") for m in metas),
+                    date=" / ".join(sorted({m.get("date", "?") for m in metas})),
+                    commit=" / ".join(sorted({m.get("commit", "?") for m in metas})),
+                    load_start=metas[0].get("load_start"), load_end=metas[-1].get("load_end"))
         print(write(Path(args.out), args.name, meta, list(merged.values())))
         return 0
     conditions = parse_list(args.conditions, CONDITIONS, "conditions")

@@ -111,3 +111,19 @@ def test_seeded_flights_on_the_emulator_perch_safely(tmp_path):
         [a + o for a, o in zip([2.0, 0.5, 2.5], offset)])
     assert flights["survey-2cm"]["mission"] == str(BRANCH)
     assert "| survey-2cm | sim | 1 |" in (tmp_path / "ps.md").read_text()
+
+
+def test_render_merges_batches_and_a_broken_run_does_not_replace_a_flown_one(tmp_path):
+    flown = {"condition": "still", "vehicle": "arducopter", "index": 0, "seed": 1, "safe": True, "short": "completed",
+             "perched": True, "perched_first_attempt": True, "misses": [], "contacts": [], "time_to_perch_s": 4.0}
+    broken = {"condition": "still", "vehicle": "arducopter", "index": 0, "seed": 1, "error": "RuntimeError: down"}
+    other = {**flown, "index": 1, "seed": 2, "perched_first_attempt": False, "misses": ["confirm failed"]}
+    meta = {"command": "x", "date": "d", "commit": "c", "machine": "m", "load_start": "0", "load_end": "0",
+            "parallel": 2, "wall_s": 10.0, "mission": "branch.yaml", "flights": 1}
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"meta": meta, "flights": [flown]}))
+    b.write_text(json.dumps({"meta": meta, "flights": [broken, other]}))
+    assert ps.main(["--render", str(a), str(b), "--out", str(tmp_path), "--name", "m"]) == 0
+    cell = json.loads((tmp_path / "m.json").read_text())["cells"][0]
+    assert (cell["flights"], cell["broken_runs"], cell["perched_first_attempt"]) == (2, 0, 1)
+    assert cell["misses"] == {"confirm failed": 1}
