@@ -127,7 +127,10 @@ class PerchSettings:
     retreat_below_anchor_m: float = 1.0       # safe point under the anchor to retry from
     max_retries: int = 2
     dwell_thrust_fraction: float = 0.0        # 0 = motors idle while perched
-    terminal_guidance: bool = True            # steer the final ascent across onto the anchor (phases/terminal_guidance.py)
+    # steer the final ascent across onto the anchor (phases/terminal_guidance.py). Off by default:
+    # better on the emulator (2/4 against 0/4 first attempts in crosswind), not yet on ArduCopter
+    # 4.8's own code (bench/results/perch_success_terminal_guidance.md: 2 flights a condition)
+    terminal_guidance: bool = False
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,10 @@ So:
    (SET_ATTITUDE_TARGET with GUID_OPTIONS bit 3: no position loop at all). The plan decelerates
    to the contact speed over these centimetres (switching to a constant thrust instead, the
    claws hit at 0.7 m/s instead of 0.3); after T a free vehicle keeps rising a little faster,
-   and nothing pulls the body sideways when the claws close. With perch.terminal_guidance (the
-   default) the thrust vector is tilted across the target onto the anchor from the tip's error
-   and the wind's share of the lean (terminal_guidance.py); without it, open-loop.
+   and nothing pulls the body sideways when the claws close. With perch.terminal_guidance (off
+   by default until it is measured better on ArduCopter's own code) the thrust vector is tilted
+   across the target onto the anchor from the tip's error and the wind's share of the lean
+   (terminal_guidance.py); without it, open-loop.
 3. Contact = the climb stops at the target: the mean vertical speed over CONTACT_STOP_S below
    CONTACT_STOP_M_S while the tip is within CONTACT_NEAR_M of the anchor and a climb is
    commanded. A mean, because the body bounces on the impact (+-0.14 m/s in the first 0.1 s).
