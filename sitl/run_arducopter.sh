@@ -5,7 +5,8 @@
 #
 #   sitl/run_arducopter.sh ARDUCOPTER_BINARY [--tcp|--udp] [--instance N] [--model x|+|quad]
 #                          [--legacy] [--speedup X] [--home LAT,LON,ALT,HDG]
-#                          [--ardupilot-dir DIR] [--gcs HOST:PORT] [--wipe] [--dry]
+#                          [--ardupilot-dir DIR] [--gcs HOST:PORT] [--position-source rtk|gps]
+#                          [--wipe] [--dry]
 #
 #   --tcp (default)  MAVLink on SERIAL0 as a TCP server on 127.0.0.1:5760+10*N
 #                    -> sparo-mission run MISSION --connect tcpout://127.0.0.1:5760
@@ -19,6 +20,8 @@
 #                    tree the binary was built in, D/build/sitl/bin/arducopter)
 #   --gcs HOST:PORT  SERIAL1 sends MAVLink to a ground station there (MAVProxy, QGroundControl
 #                    listening with udpin:HOST:PORT); it can command the vehicle too
+#   --position-source rtk (default): the simulated GPS reports RTK fixed at 1 cm (sitl-rtk.parm);
+#                    gps: 1.5 m (sitl-gps.parm) - the position gate refuses that
 #   --wipe           start from default parameters (eeprom.bin wiped), then load the files
 #   --dry            print the command instead of running it
 #
@@ -31,13 +34,13 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '6,25p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '6,28p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 
 [[ $# -ge 1 ]] || usage
 binary="$1"; shift
 [[ -x "$binary" ]] || { echo "run_arducopter.sh: not an executable: $binary" >&2; exit 2; }
 
-transport=tcp instance=0 model=x legacy=0 speedup=1 wipe=0 dry=0 ap_dir="" gcs=""
+transport=tcp instance=0 model=x legacy=0 speedup=1 wipe=0 dry=0 ap_dir="" gcs="" source=rtk
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -50,6 +53,7 @@ while [[ $# -gt 0 ]]; do
     --speedup) speedup="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
     --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
+    --position-source) source="${2:?--position-source needs rtk or gps}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -58,6 +62,7 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || { echo "run_arducopter.sh: --instance must be a number" >&2; exit 2; }
+[[ "$source" == rtk || "$source" == gps ]] || { echo "$(basename "$0"): --position-source must be rtk or gps" >&2; exit 2; }
 [[ -z "$gcs" || "$gcs" =~ ^[^:]+:[0-9]+$ ]] || { echo "run_arducopter.sh: --gcs must be HOST:PORT" >&2; exit 2; }
 case "$model" in x|X) model=x ;; quad|+) ;; *) echo "run_arducopter.sh: --model must be x, + or quad" >&2; exit 2 ;; esac
 ap_dir="$(ardupilot_dir "$binary" "$ap_dir")"
@@ -66,7 +71,7 @@ ap_dir="$(ardupilot_dir "$binary" "$ap_dir")"
 params="$here/params/sparo-arducopter.parm"
 (( legacy )) && params="$here/params/sparo-arducopter-legacy.parm"
 # only the last --defaults option counts, so one comma list; later files override earlier ones
-defaults="$(copter_defaults "$ap_dir" "$model"),$params,$here/params/sitl-quad.parm"
+defaults="$(copter_defaults "$ap_dir" "$model"),$params,$here/params/sitl-quad.parm,$here/params/sitl-$source.parm"
 rundir="${SPARO_SITL_RUN_DIR:-$here/run}/instance-$instance"
 
 if [[ "$transport" == tcp ]]; then

@@ -5,7 +5,7 @@
 #   sitl/run_arducopter_json.sh ARDUCOPTER_BINARY MISSION [--speedup K] [--instance N]
 #        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
 #        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--events-log FILE]
-#        [--fast-boot S] [--gcs HOST:PORT] [--wipe] [--dry]
+#        [--fast-boot S] [--gcs HOST:PORT] [--position-source rtk|gps] [--wipe] [--dry]
 #
 #   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
 #   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
@@ -22,6 +22,8 @@
 #                      the flight does not (the companion streams by the wall clock)
 #   --gcs HOST:PORT    SERIAL1 sends MAVLink to a ground station there (MAVProxy, QGroundControl
 #                      listening with udpin:HOST:PORT); it can command the vehicle too
+#   --position-source  rtk (default): the simulated GPS reports RTK fixed at 1 cm (sitl-rtk.parm);
+#                      gps: 1.5 m (sitl-gps.parm) - the position gate refuses that
 #   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
 #   --dry              print the two commands instead of running them
 #
@@ -37,7 +39,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '5,30p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '5,32p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
 [[ $# -ge 2 ]] || usage
@@ -45,7 +47,7 @@ binary="$1"; mission="$2"; shift 2
 [[ -x "$binary" ]] || die "not an executable: $binary"
 [[ -f "$mission" ]] || die "no such mission file: $mission"
 
-speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs=""
+speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs="" source=rtk
 ardupilot_dir="${ARDUPILOT_DIR:-}"
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
 while [[ $# -gt 0 ]]; do
@@ -62,6 +64,7 @@ while [[ $# -gt 0 ]]; do
     --fast-boot) fast_boot="${2:?}"; shift ;;
     --home) home="${2:?}"; shift ;;
     --gcs) gcs="${2:?--gcs needs HOST:PORT}"; shift ;;
+    --position-source) source="${2:?--position-source needs rtk or gps}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -70,12 +73,13 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || die "--instance must be a number"
+[[ "$source" == rtk || "$source" == gps ]] || { echo "$(basename "$0"): --position-source must be rtk or gps" >&2; exit 2; }
 [[ -z "$gcs" || "$gcs" =~ ^[^:]+:[0-9]+$ ]] || die "--gcs must be HOST:PORT"
 
 ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 [[ -n "$ardupilot_dir" ]] || die "set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: copter.parm is needed"
 ours="$here/params/sparo-arducopter.parm"
-defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours"   # later files override earlier ones
+defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-$source.parm"   # later files override earlier ones
 for f in ${defaults//,/ }; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
 
 if [[ "$transport" == tcp ]]; then

@@ -175,7 +175,11 @@ def dry_run_options(args: argparse.Namespace) -> dict:
             "speedup": args.speedup}
     if args.gcs is not None:          # only when given: the keywords stay as they were without it
         opts["gcs"] = args.gcs
-    problem = simulated_vehicle.dry_run_arguments_problem(**opts)
+    if args.position_source is not None:
+        if args.vehicle == "arducopter" and args.position_source == "extnav":
+            raise MissionError(["--position-source: extnav is offered by --vehicle sim only (rtk or gps here)"])
+        opts["sim_args"] = ["--position-source", args.position_source]
+    problem = simulated_vehicle.dry_run_arguments_problem(**{k: v for k, v in opts.items() if k != "sim_args"})
     if problem:
         raise _invalid([problem])
     return opts
@@ -300,6 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also send the vehicle's MAVLink to a ground station there (MAVProxy, QGroundControl "
                         "listening with udpin, e.g. 127.0.0.1:14550), which can command it too; a mode change "
                         "from there is a pilot override (exit 4)")
+    p.add_argument("--position-source", choices=("rtk", "gps", "extnav"),
+                   help="what the simulated vehicle reports about its position estimate: rtk (RTK fixed, 1 cm; "
+                        "the default), gps (a plain 1.5 m fix: preflight refuses it, exit 3), extnav (external "
+                        "navigation; --vehicle sim only)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     p.set_defaults(func=cmd_dry_run)
 

@@ -98,6 +98,8 @@ class VehicleState:
     link_age_s: float = float("inf")         # seconds since the newest message from the autopilot
     mode_external: bool = False              # the mode changed to one we did not command (pilot, GCS,
                                              # autopilot failsafe) since we last commanded one
+    position_problem: str | None = None      # the position estimate is not good to the perch tolerance
+                                             # (vehicle/position_source.py: which source, what it says)
 
 
 @dataclass(frozen=True)

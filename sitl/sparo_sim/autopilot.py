@@ -49,6 +49,7 @@ class AutopilotOptions:
     home_lon_deg: float = DEFAULT_HOME_LON_DEG
     home_alt_m: float = DEFAULT_HOME_ALT_M
     initial_mode: int = modes.STABILIZE
+    position_source: str = "rtk"         # sparo_sim.position_source.PROFILES: what GPS_RAW_INT/EKF report
 
 
 class Autopilot:

@@ -3,6 +3,7 @@
     sparo-sim [MISSION] [--udp-out HOST:PORT | --udp-in HOST:PORT] [--gcs HOST:PORT] [--speedup K | --max-speed]
               [--payload-kg M] [--wind N,E,D] [--gust STD[,TAU]] [--fault SPEC ...] [--ekf-ready-s S]
               [--truth-port P] [--seed N] [--param-names 4.8|legacy] [--stream-default]
+              [--position-source rtk|gps|extnav]
     sparo-sim envelope [MISSION] --out DIR [...]     the perching envelope (sparo_sim.envelope.cli)
 
 Default: sends to udp:127.0.0.1:14540 (connect with ``udpin://127.0.0.1:14540``), real time.
@@ -20,6 +21,7 @@ from sparo_sim import json_backend
 from sparo_sim.faults import Faults, FaultSpecError
 from sparo_sim.link import parse_host_port
 from sparo_sim.params import NAMES_4_8, NAMES_LEGACY
+from sparo_sim.position_source import DEFAULT_PROFILE, PROFILES
 from sparo_sim.estimate import DEFAULT_RMS_M
 from sparo_sim.runner import SimConfig, Simulator
 
@@ -57,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "as ArduCopter's EKF3 over this physics; 0: fly on the truth)")
     p.add_argument("--events-log", metavar="FILE",
                    help="append the gripper's and collisions' events as JSON lines (sim and wall time)")
+    p.add_argument("--position-source", choices=sorted(PROFILES), default=DEFAULT_PROFILE,
+                   help="what the autopilot reports about its position estimate (GPS_RAW_INT fix and accuracy, "
+                        "EKF_STATUS_REPORT, EK3_SRC1_*): rtk (RTK fixed, ~1 cm; default), gps (plain 3D fix, "
+                        "1.5 m) or extnav (external navigation, no GPS)")
     p.add_argument("--param-names", choices=(NAMES_4_8, NAMES_LEGACY), default=NAMES_4_8,
                    help="ArduCopter 4.8 parameter names (default) or the pre-4.8 ones")
     p.add_argument("--stream-default", action="store_true",
@@ -113,7 +119,7 @@ def main(argv=None) -> int:
                        ekf_ready_s=args.ekf_ready_s, seed=args.seed, param_names=args.param_names,
                        stream_default=args.stream_default,
                        origin="ground" if args.ground_origin else "vehicle", events_log=args.events_log,
-                       estimate_error_m=max(0.0, args.estimate_error))
+                       estimate_error_m=max(0.0, args.estimate_error), position_source=args.position_source)
     try:
         sim = Simulator(config)
     except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError) as exc:

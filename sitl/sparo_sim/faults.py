@@ -9,6 +9,8 @@ Spec grammar (times in simulated seconds since start, ``@T`` optional = now):
     mode:NAME[@T]            the pilot switches to mode NAME (LOITER, STABILIZE, RTL, LAND, BRAKE, ...) at T
     arm-refuse[:TEXT]        arming is refused with "PreArm: TEXT" (default "Fault injected") until cleared
     lowbatt[@T]              the battery reads low from T on (voltage just under BATT_LOW_VOLT, 10 % left)
+    rtk-lost[@T]             the GPS loses its RTK fixed solution at T: a plain 3D fix at 1.5 m from then
+                             on (sparo_sim.position_source)
     grip-no-close            the gripper's claws do not close on contact
     grip-no-open             the gripper's claws do not open when the cable is wound
     wind:N,E,D[,STD[,TAU]]   from now on: wind N,E,D (NED, m/s) with Gauss-Markov gusts of standard
@@ -51,6 +53,7 @@ class Faults:
     mode_changes: list[tuple[float, str]] = field(default_factory=list)  # (at_s, mode name), pending
     arm_refuse_text: str | None = None
     low_battery_at_s: float | None = None
+    rtk_lost_at_s: float | None = None
     gripper_no_close: bool = False
     gripper_no_open: bool = False
     wind: tuple[float, float, float, float, float] | None = None  # (N, E, D, gust std, gust tau) [m/s, s]
@@ -82,6 +85,8 @@ class Faults:
                 self.arm_refuse_text = arg.strip() or "Fault injected"
             elif kind == "lowbatt":
                 self.low_battery_at_s = at_s
+            elif kind == "rtk-lost":
+                self.rtk_lost_at_s = at_s
             elif kind == "grip-no-close":
                 self.gripper_no_close = True
             elif kind == "grip-no-open":
@@ -110,6 +115,9 @@ class Faults:
     def battery_low(self, now_s: float) -> bool:
         return self.low_battery_at_s is not None and now_s >= self.low_battery_at_s
 
+    def rtk_lost(self, now_s: float) -> bool:
+        return self.rtk_lost_at_s is not None and now_s >= self.rtk_lost_at_s
+
     def due_mode_changes(self, now_s: float) -> list[str]:
         due = [name for at_s, name in self.mode_changes if at_s <= now_s]
         self.mode_changes = [(at_s, name) for at_s, name in self.mode_changes if at_s > now_s]
@@ -118,5 +126,6 @@ class Faults:
     def describe(self) -> dict:
         return {"loss_pct": self.loss_pct, "delay_ms": self.delay_ms, "cuts": self.cuts,
                 "mode_changes": self.mode_changes, "arm_refuse_text": self.arm_refuse_text,
-                "low_battery_at_s": self.low_battery_at_s, "gripper_no_close": self.gripper_no_close,
+                "low_battery_at_s": self.low_battery_at_s, "rtk_lost_at_s": self.rtk_lost_at_s,
+                "gripper_no_close": self.gripper_no_close,
                 "gripper_no_open": self.gripper_no_open, "wind": self.wind}

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+from sparo_sim import position_source
 from sparo_sim._mavlink import mavlink
 from sparo_sim.rigid_body import quat_to_euler
 
@@ -87,6 +88,12 @@ def landed_state(ap) -> int:
     return S.MAV_LANDED_STATE_IN_AIR
 
 
+def _reported_source(ap) -> position_source.PositionSourceProfile:
+    """The position source's report now (--position-source, and the rtk-lost fault)."""
+    profile = position_source.PROFILES[ap.options.position_source]
+    return position_source.reported(profile, ap.faults.rtk_lost(ap.now_s))
+
+
 def build_message(ap, msg_id: int):
     """The message ``msg_id`` as the autopilot would send it now (None: nothing to send yet)."""
     st = ap.state
@@ -128,11 +135,15 @@ def build_message(ap, msg_id: int):
     if msg_id == S.MAVLINK_MSG_ID_GPS_RAW_INT:
         lat, lon, alt = global_position(ap.options, st.pos_ned_m)
         v = st.vel_ned_m_s
-        fix = S.GPS_FIX_TYPE_3D_FIX if ap.gps_fix else S.GPS_FIX_TYPE_NO_FIX
+        src = _reported_source(ap)
+        has_fix = ap.gps_fix and src.fix_type > 0
+        fix = src.fix_type if has_fix else (S.GPS_FIX_TYPE_NO_FIX if src.fix_type > 0 else S.GPS_FIX_TYPE_NO_GPS)
+        h_acc_mm, v_acc_mm = (int(src.h_acc_m * 1000), int(src.v_acc_m * 1000)) if has_fix else (0, 0)
         cog = int(math.degrees(math.atan2(v[1], v[0])) % 360.0 * 100) % 36000
         return m.MAVLink_gps_raw_int_message(int(ap.now_s * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
                                              int(alt * 1000), 121, 200, int(math.hypot(v[0], v[1]) * 100),
-                                             cog, 10 if ap.gps_fix else 0, int(alt * 1000), 300, 500, 100, 0, 0)
+                                             cog, 10 if has_fix else 0, int(alt * 1000), h_acc_mm, v_acc_mm, 100,
+                                             0, 0)
     if msg_id == S.MAVLINK_MSG_ID_BATTERY_STATUS:
         b = ap.battery
         cells = [int(ap.reported_voltage_v() * 1000)] + [65535] * 9
@@ -153,7 +164,8 @@ def build_message(ap, msg_id: int):
         return m.MAVLink_extended_sys_state_message(S.MAV_VTOL_STATE_UNDEFINED, landed_state(ap))
     if msg_id == S.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
         flags = EKF_FLAGS_READY if ap.ekf_ready else EKF_FLAGS_ALIGNING
-        return m.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0, 0.0)
+        r = _reported_source(ap).ekf_ratio
+        return m.MAVLink_ekf_status_report_message(flags, r, r, r, 0.05, 0.0, 0.0)
     if msg_id == S.MAVLINK_MSG_ID_VFR_HUD:
         v = st.vel_ned_m_s
         heading = int(math.degrees(quat_to_euler(tuple(st.quat_wxyz))[2]) % 360.0)

@@ -71,6 +71,18 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("ATC_ANGLE_MAX", "ANGLE_MAX", 30.0, REAL32, legacy_scale=100.0, legacy_wire_type=INT16,
              doc="deg maximum lean angle (legacy cdeg)"),
     ParamDef("MOT_THST_HOVER", "MOT_THST_HOVER", 0.39, doc="hover thrust (0..1), learned"),
+    # The thrust mapping (docs/thrust.md): stored, not acted upon - the emulated motors are ideal
+    # (linear in the throttle, no battery sag), which is what these settings make ArduCopter's.
+    ParamDef("MOT_HOVER_LEARN", "MOT_HOVER_LEARN", 2, INT8, doc="0 off, 1 learn, 2 learn and save"),
+    ParamDef("MOT_THST_EXPO", "MOT_THST_EXPO", 0.65, doc="thrust curve expo (actuator -> thrust)"),
+    ParamDef("MOT_BAT_VOLT_MAX", "MOT_BAT_VOLT_MAX", 16.8, doc="V: battery voltage compensation top (4S)"),
+    ParamDef("MOT_BAT_VOLT_MIN", "MOT_BAT_VOLT_MIN", 13.2, doc="V: battery voltage compensation bottom"),
+    ParamDef("ATC_ANGLE_BOOST", "ATC_ANGLE_BOOST", 1, INT8, doc="throttle / cos(tilt) (the controller applies it)"),
+    # EKF3's position sources (set from --position-source, sparo_sim.position_source)
+    ParamDef("AHRS_EKF_TYPE", "AHRS_EKF_TYPE", 3, INT8, doc="3: EKF3"),
+    ParamDef("EK3_SRC1_POSXY", "EK3_SRC1_POSXY", 3, INT8, doc="3 GPS, 6 external navigation"),
+    ParamDef("EK3_SRC1_VELXY", "EK3_SRC1_VELXY", 3, INT8, doc="3 GPS, 6 external navigation"),
+    ParamDef("EK3_SRC1_POSZ", "EK3_SRC1_POSZ", 1, INT8, doc="1 baro, 3 GPS, 6 external navigation"),
     ParamDef("BATT_MONITOR", "BATT_MONITOR", 4, INT8, doc="4: analog voltage and current (SITL's default)"),
     ParamDef("BATT_LOW_VOLT", "BATT_LOW_VOLT", 10.5, doc="V low-battery failsafe level (0 off)"),
     ParamDef("BATT_CRT_VOLT", "BATT_CRT_VOLT", 0.0, doc="V critical-battery failsafe level (0 off)"),

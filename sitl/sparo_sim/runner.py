@@ -44,6 +44,7 @@ class SimConfig:
     # RMS [m] of the autopilot's position-estimate error (sparo_sim.estimate; 0: flies on the truth).
     # The command line uses the value measured on ArduCopter 4.8's EKF3, in-process tests the truth.
     estimate_error_m: float = 0.0
+    position_source: str = "rtk"   # sparo_sim.position_source.PROFILES: rtk, gps or extnav
 
 
 def controller_params(params: ParamTable, base=None):
@@ -98,6 +99,11 @@ class Simulator:
         self.physics.reset((0.0, 0.0, 0.0), 0.0, new_flight=False)
         params = ParamTable(config.param_names)
         params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
+        from sparo_sim.position_source import PROFILES
+        source = PROFILES[config.position_source]          # KeyError: an unknown profile
+        params.set("EK3_SRC1_POSXY", source.source_xy)
+        params.set("EK3_SRC1_VELXY", source.source_xy)
+        params.set("EK3_SRC1_POSZ", source.source_z)
         self.controller = controller if controller is not None else CopterController(controller_params(params))
         self._params_version = params.version
         self.link = None
@@ -105,7 +111,8 @@ class Simulator:
             direction, address = config.mavlink
             self.link = MavlinkLink(direction, address, self.faults, gcs=config.gcs)
         self.autopilot = Autopilot(self.link, params, AutopilotOptions(ekf_ready_s=config.ekf_ready_s,
-                                                                       stream_default=config.stream_default),
+                                                                       stream_default=config.stream_default,
+                                                                       position_source=config.position_source),
                                    self.faults)
         self.truth = None
         if config.truth_port is not None:

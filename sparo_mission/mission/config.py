@@ -58,6 +58,11 @@ class GripperGeometry:
     max_diameter_m: float = 0.15              # larger targets fail to trigger closure
     activation_force_n: float = 9.0           # force on the activation surface that snaps it shut
 
+    # The curved claws pull a target this far off the tip sideways into the palm (SPARO's claws,
+    # sec. II-A; sparo-sim's gripper model uses the same 4 cm). Not a mission key: a property of
+    # the claws, from which the perch's position tolerance is derived.
+    capture_half_width_m: float = field(default=0.04, init=False)
+
     @property
     def alpha_min_rad(self) -> float:
         """alpha_min = 90 deg - atan(l_g / 2 h_g): 52 deg for the default gripper (sec. III)."""
@@ -128,6 +133,10 @@ class PerchSettings:
     max_retries: int = 2
     dwell_thrust_fraction: float = 0.0        # 0 = motors idle while perched
     terminal_guidance: bool = True            # steer the final ascent across onto the anchor (phases/terminal_guidance.py)
+    # How good the vehicle's position estimate must be (what the autopilot says: GPS h_acc/v_acc,
+    # external navigation's covariance) before and during a perch attempt. Default: half the
+    # claws' capture half-width (4 cm), the other half being left to the tracking error.
+    position_tolerance_m: float = GripperGeometry.capture_half_width_m / 2.0
 
 
 @dataclass(frozen=True)

@@ -84,6 +84,7 @@ PERCH = _object({
     "max_retries": {"type": "integer", "minimum": 0, "maximum": 10},
     "dwell_thrust_fraction": _number(0.0, 1.0),
     "terminal_guidance": {"type": "boolean"},
+    "position_tolerance_m": _positive(5.0),
 })
 
 RELEASE = _object({

@@ -10,6 +10,10 @@ vehicle was), the trajectory is stale: it is indexed by time, so resuming it wou
 setpoint ahead by the stall and send the vehicle up under the target from wherever the hold left
 it (the fault campaign's loop-stall-1.5s@approach: rotors into the branch). The approach holds
 where it is, settles, and plans again (a retry).
+
+The position gate (vehicle/position_source.py) watches the whole approach: an estimate that stops
+being good to `perch.position_tolerance_m` (EKF test ratios up, RTK fix lost, external navigation
+stale) means no perch attempt - hold where it is, then land (FAILED: the abort's hold and land).
 """
 from __future__ import annotations
 
@@ -42,10 +46,21 @@ def trajectory_source(traj, push_m: float, push_speed_m_s: float) -> Source:
     return source
 
 
+def _position_degraded(ctx: PhaseContext, st, t_traj_s: float | None) -> PhaseResult:
+    """No perch attempt on an estimate that is not good to the perch tolerance: hold where it is,
+    then land (FAILED -> abort: hold, land), never towards the target."""
+    ctx.stream(hold_position(st.p_m, st.yaw_rad))
+    ctx.event("position_degraded", target=ctx.target.name, phase="approach", reason=st.position_problem,
+              t_traj_s=None if t_traj_s is None else round(t_traj_s, 3), p_m=list(st.p_m))
+    return PhaseResult(Trigger.FAILED, f"position estimate not good enough to perch: {st.position_problem}")
+
+
 @returns(Trigger.ARRIVED, Trigger.FAILED, Trigger.REPLAN)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data, target = ctx.mission, ctx.data, ctx.target
     st = ctx.state
+    if st.position_problem is not None:
+        return _position_degraded(ctx, st, None)
     res = await ctx.plan(st.p_m, st.v_m_s, st.yaw_rad, target.anchor_m)
     if not res.ok:
         return PhaseResult(Trigger.FAILED, f"approach: no trajectory to {target.name!r} ({res.status})")
@@ -57,10 +72,13 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     data.attached = False
     ctx.stream(trajectory_source(traj, m.perch.push_above_anchor_m, m.planner.contact_speed_m_s))
     t0 = data.traj_started_s = now_s()
-    held = await wait_for(ctx, lambda s: ctx.stream_held_since(t0), max(0.0, traj.duration_s - PERCH_LEAD_S))
+    held = await wait_for(ctx, lambda s: ctx.stream_held_since(t0) or s.position_problem is not None,
+                          max(0.0, traj.duration_s - PERCH_LEAD_S))
     if not held:
         return PhaseResult(Trigger.ARRIVED)
     st = ctx.state
+    if st.position_problem is not None and not ctx.stream_held_since(t0):
+        return _position_degraded(ctx, st, now_s() - t0)
     ctx.stream(hold_position(st.p_m, st.yaw_rad))
     ctx.event("trajectory_abandoned", target=target.name, t_traj_s=round(now_s() - t0, 3), p_m=list(st.p_m),
               reason="stream held")

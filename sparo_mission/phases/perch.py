@@ -29,6 +29,9 @@ So:
    the second after the impact (the accelerometers' spike), while its velocity settles at once.
    Miss = the tip rose PASS_ABOVE_M past the target's top (it went by), or the final ascent took
    longer than FINAL_ASCENT_MAX_S: caught with a position hold where it is.
+   Position gate: an estimate that stops being good to the perch tolerance before the final
+   ascent (vehicle/position_source.py) is a miss too: held where it is, then the retreat below the
+   anchor, and the retry's approach flies only on a good estimate again (else it lands).
 4. Confirm: level attitude, thrust ramped from the ascent thrust to confirm_thrust_fraction of
    hover; a vehicle hanging from closed claws stays up (it sags a few cm as the claws seat and it
    swings under the target, but z stays within CONFIRM_DROP_M of where it stopped); a free one
@@ -166,7 +169,11 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             break
 
         why = None
-        if ctx.stream_held_since(data.traj_started_s):
+        if ascent_since is None and st.position_problem is not None:
+            # the gate, until the final ascent (flown open-loop on the plan: no estimate steers it,
+            # and the impact's accelerometer spike would raise the EKF's ratios at contact)
+            why = f"position estimate not good enough to perch: {st.position_problem}"
+        elif ctx.stream_held_since(data.traj_started_s):
             # a stalled loop: the time-indexed trajectory (or the ascent) resumed late is stale
             why = "our setpoint stream was held before contact"
         elif ascent_since is not None and err[2] > r + PASS_ABOVE_M:

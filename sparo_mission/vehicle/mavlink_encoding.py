@@ -13,6 +13,7 @@ from typing import Any
 
 from sparo_mission import frames
 from sparo_mission.types import PositionTarget, RateThrustTarget, Setpoint, Vec3
+from sparo_mission.vehicle.thrust import ThrustMapping
 
 # ArduCopter flight modes (custom_mode of HEARTBEAT / param2 of DO_SET_MODE).
 COPTER_MODES: dict[int, str] = {
@@ -64,14 +65,17 @@ def position_target_fields(setpoint: PositionTarget, *, target_sysid: int, time_
 
 
 def attitude_target_fields(setpoint: RateThrustTarget, *, target_sysid: int, time_boot_ms: int,
-                           hover_thrust_n: float, thrust_hover_norm: float | None) -> dict[str, Any]:
-    """SET_ATTITUDE_TARGET: FRD body rates and normalised thrust (hover_thrust_n -> MOT_THST_HOVER),
-    and the attitude as body FRD -> NED when the setpoint has one (else ignored, type_mask 128).
-    Raises ValueError when MOT_THST_HOVER is not known yet (it is read from the vehicle in preflight)."""
+                           hover_thrust_n: float, thrust_hover_norm: float | None,
+                           angle_boost: bool = True) -> dict[str, Any]:
+    """SET_ATTITUDE_TARGET: FRD body rates and normalised thrust (vehicle/thrust.py: hover_thrust_n ->
+    MOT_THST_HOVER, times cos(tilt) against ArduCopter's angle boost), and the attitude as body FRD ->
+    NED when the setpoint has one (else ignored, type_mask 128). Raises ValueError when
+    MOT_THST_HOVER is not known yet (it is read from the vehicle in preflight)."""
     if thrust_hover_norm is None:
         raise ValueError("thrust_n: MOT_THST_HOVER not read from the vehicle (run preflight first)")
     roll_rate, pitch_rate, yaw_rate = frames.flu_to_frd(setpoint.w_rad_s)
-    thrust_norm = setpoint.thrust_n / hover_thrust_n * thrust_hover_norm
+    mapping = ThrustMapping(hover_thrust_n, thrust_hover_norm, angle_boost)
+    thrust_norm = mapping.throttle(setpoint.thrust_n, setpoint.q)
     if setpoint.q is None:
         mask, q = TYPE_MASK_BODY_RATES, [1.0, 0.0, 0.0, 0.0]
     else:
@@ -80,19 +84,20 @@ def attitude_target_fields(setpoint: RateThrustTarget, *, target_sysid: int, tim
         "time_boot_ms": time_boot_ms, "target_system": target_sysid,
         "target_component": MAV_COMP_ID_AUTOPILOT1, "type_mask": mask,
         "q": q, "body_roll_rate": roll_rate, "body_pitch_rate": pitch_rate,
-        "body_yaw_rate": yaw_rate, "thrust": min(1.0, max(0.0, thrust_norm)),
+        "body_yaw_rate": yaw_rate, "thrust": thrust_norm,
     }
 
 
 def setpoint_message(setpoint: Setpoint, *, target_sysid: int, time_boot_ms: int, home_ned_m: Vec3,
-                     hover_thrust_n: float, thrust_hover_norm: float | None) -> tuple[str, dict[str, Any]]:
+                     hover_thrust_n: float, thrust_hover_norm: float | None,
+                     angle_boost: bool = True) -> tuple[str, dict[str, Any]]:
     """(message name, fields) for a checked setpoint."""
     if isinstance(setpoint, PositionTarget):
         return POSITION_TARGET, position_target_fields(setpoint, target_sysid=target_sysid,
                                                        time_boot_ms=time_boot_ms, home_ned_m=home_ned_m)
     return ATTITUDE_TARGET, attitude_target_fields(setpoint, target_sysid=target_sysid, time_boot_ms=time_boot_ms,
                                                    hover_thrust_n=hover_thrust_n,
-                                                   thrust_hover_norm=thrust_hover_norm)
+                                                   thrust_hover_norm=thrust_hover_norm, angle_boost=angle_boost)
 
 
 def command_long_fields(target_sysid: int, command: int, *params: float) -> dict[str, Any]:

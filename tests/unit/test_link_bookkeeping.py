@@ -104,4 +104,4 @@ def test_parameter_checks_accept_the_shipped_values_in_either_naming():
     wrong = dict(shipped, GUID_OPTIONS=0.0)
     del wrong["MOT_THST_HOVER"]
     failed = [c.name for c in readiness.parameter_checks(wrong, gcs_sysid=1) if not c.ok]
-    assert failed == ["param GUID_OPTIONS", "param MOT_THST_HOVER"]
+    assert failed == ["param GUID_OPTIONS"]          # MOT_THST_HOVER: thrust_checks (test_thrust_mapping.py)

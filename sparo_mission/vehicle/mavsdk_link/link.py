@@ -39,7 +39,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, Mav
 from mavsdk.plugins.telemetry import Telemetry, TelemetryError
 
 from sparo_mission.log import tlog
-from sparo_mission.mission.config import Mission, SafetySettings, VehicleLimits
+from sparo_mission.mission.config import Mission, PerchSettings, SafetySettings, VehicleLimits
 from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import PreflightCheck, PreflightReport, Setpoint, VehicleState
 from sparo_mission.vehicle import mavlink_encoding as wire
@@ -63,10 +63,15 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "position": 5.0,                 # GLOBAL_POSITION_INT
     "battery": 2.0,                  # SYS_STATUS / BATTERY_STATUS
     "health": 2.0,                   # SYS_STATUS (prearm bit), EKF
-    "gps_info": 1.0,                 # GPS_RAW_INT
+    "gps_info": 5.0,                 # GPS_RAW_INT: fix type, h_acc/v_acc (the position gate)
     "home": 1.0,                     # HOME_POSITION
 }
 REQUIRED_STREAMS = ("position_velocity_ned", "attitude_quaternion")
+# Streams MAVSDK's telemetry plugin has no setter for: SET_MESSAGE_INTERVAL by message id.
+# EKF_STATUS_REPORT carries the EKF's solution flags and test ratios (the position gate, in
+# flight too: 5 Hz so that a degraded estimate is seen within ~0.2 s).
+DIRECT_STREAM_RATES_HZ: dict[str, tuple[int, float]] = {"EKF_STATUS_REPORT": (193, 5.0)}
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
 
 # Our own HEARTBEATs besides MAVSDK's 1 Hz ones. ArduCopter's GCS failsafe counts only HEARTBEATs
 # (and RC overrides) from MAV_GCS_SYSID - GCS_Common.cpp handle_heartbeat -> sysid_mygcs_seen; our
@@ -125,6 +130,7 @@ class MavsdkLink:
         on_status: Callable[[str], None] | None = _print_status,
         clock: Callable[[], float] = time.monotonic,
         tlog_path: str | Path | None = None,   # record the whole link as a .tlog (MAVProxy/QGC format)
+        position_tolerance_m: float = PerchSettings.position_tolerance_m,   # the position gate's bound
     ) -> None:
         self.limits = limits
         self.safety = safety
@@ -142,6 +148,7 @@ class MavsdkLink:
         self.telemetry = TelemetryCache(clock=clock, modes=self.modes, link_timeout_s=link_timeout_s,
                                         require_global_position=require_global_position, on_status=self._status)
         self.telemetry.on_mode_change = self._on_mode_change
+        self.position_tolerance_m = float(position_tolerance_m)
         self.parameters = ParameterStore(self.sysid, on_status=self._status)
 
         self._mavsdk: Mavsdk | None = None
@@ -173,6 +180,7 @@ class MavsdkLink:
     def for_mission(cls, mission: Mission, *, geofence_margin_m: float = 2.0, **kwargs) -> MavsdkLink:
         """A link with the mission's limits and safety settings, fenced to a box around home, the
         start point, the anchors and the obstacles (plus `geofence_margin_m`)."""
+        kwargs.setdefault("position_tolerance_m", mission.perch.position_tolerance_m)
         return cls(mission.vehicle, mission.safety, geofence_m=mission_geofence(mission, geofence_margin_m), **kwargs)
 
     @property
@@ -287,6 +295,13 @@ class MavsdkLink:
                     break
                 except TelemetryError as exc:
                     failures[name] = exc.result.name
+        for name, (msg_id, rate_hz) in DIRECT_STREAM_RATES_HZ.items():
+            request = _message("COMMAND_LONG", self.target_sysid, wire.command_long_fields(
+                self.target_sysid, MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz))
+            try:
+                await self._blocking(self._send_command_sync, request, f"stream {name}")
+            except VehicleError as exc:
+                failures[name] = str(exc)
         self.stream_request_failures = failures
         if failures:
             _log.warning("stream requests failed: %s", failures)
@@ -296,7 +311,8 @@ class MavsdkLink:
             raise VehicleError("the autopilot refused the telemetry streams we need: "
                                + ", ".join(f"{n} ({failures[n]})" for n in missing))
         self._status("telemetry streams requested: " + ", ".join(
-            f"{k} {v:g} Hz" for k, v in self.stream_rates_hz.items() if k not in failures))
+            [f"{k} {v:g} Hz" for k, v in self.stream_rates_hz.items() if k not in failures]
+            + [f"{k} {v:g} Hz" for k, (_, v) in DIRECT_STREAM_RATES_HZ.items() if k not in failures]))
 
     async def _watch_connection(self) -> None:
         """Track MAVSDK's connection state; re-request every stream after a reconnect (a
@@ -441,6 +457,12 @@ class MavsdkLink:
             report.checks.append(PreflightCheck("parameters", False, f"cannot read parameters: {exc}"))
         else:
             report.checks.extend(readiness.parameter_checks(self.params, self.sysid))
+            report.checks.extend(readiness.thrust_checks(self.params, self.limits))
+            # the position gate: from now on every VehicleState carries its verdict (in flight too)
+            self.telemetry.position_sources = readiness.position_sources(self.params)
+            self.telemetry.position_tolerance_m = self.position_tolerance_m
+            report.checks.append(readiness.position_check(self.telemetry.position_report(),
+                                                          self.position_tolerance_m))
         return report
 
     async def configure_parameters(self) -> list[str]:
@@ -601,7 +623,8 @@ class MavsdkLink:
             setpoint, target_sysid=self.target_sysid,
             time_boot_ms=wire.time_boot_ms(self._clock() - self._t_connect_s),
             home_ned_m=self.telemetry.home_ned or (0.0, 0.0, 0.0),
-            hover_thrust_n=self.limits.hover_thrust_n, thrust_hover_norm=self.parameters.thrust_hover_norm)
+            hover_thrust_n=self.limits.hover_thrust_n, thrust_hover_norm=self.parameters.thrust_hover_norm,
+            angle_boost=self.params.get("ATC_ANGLE_BOOST", 1.0) != 0.0)
         return _message(name, self.target_sysid, fields)
 
     def send(self, setpoint: Setpoint) -> None:

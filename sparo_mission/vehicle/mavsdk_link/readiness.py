@@ -5,16 +5,18 @@ cache holds (`TelemetryView`) and the parameters read from the vehicle.
 - `preflight_checks`: link, streams, health/prearm, sensors, estimator, home, battery, on ground;
 - `parameter_checks`: one check per parameter of `required_params.table()` (the single source of
   truth: GUID_OPTIONS bit 3, GUID_TIMEOUT, FS_GCS_ENABLE + the GCS sysid = ours, battery failsafe,
-  speeds...), named as the vehicle names it (4.8 or pre-4.8), plus MOT_THST_HOVER, which the link
-  needs to convert thrust_n.
+  speeds...), named as the vehicle names it (4.8 or pre-4.8);
+- `thrust_checks`: the newton -> normalised thrust mapping can be trusted (vehicle/thrust.py);
+- `position_check`: the position estimate is good to the perch tolerance (vehicle/position_source.py).
 """
 from __future__ import annotations
 
 import math
 from typing import Any, Protocol
 
+from sparo_mission.mission.config import VehicleLimits
 from sparo_mission.types import PreflightCheck
-from sparo_mission.vehicle import required_params
+from sparo_mission.vehicle import position_source, required_params, thrust
 
 
 class TelemetryView(Protocol):
@@ -111,7 +113,7 @@ def preflight_checks(tel: TelemetryView, stream_request_failures: dict[str, str]
 
 
 def parameter_checks(params: dict[str, float], gcs_sysid: int) -> list[PreflightCheck]:
-    """One check per required parameter, plus MOT_THST_HOVER (see the module doc)."""
+    """One check per required parameter (see the module doc)."""
     problems = required_params.check_params(params, gcs_sysid=gcs_sysid)
     by_name = {line.split(" ", 1)[0].rstrip(":"): line for line in problems}
     checks: list[PreflightCheck] = []
@@ -123,13 +125,42 @@ def parameter_checks(params: dict[str, float], gcs_sysid: int) -> list[Preflight
         problem = by_name.get(vehicle_name) or by_name.get(row.name)
         detail = problem if problem is not None else f"{vehicle_name} = {params[vehicle_name]:g}"
         checks.append(PreflightCheck(f"param {vehicle_name}", problem is None, detail))
-    hover = params.get("MOT_THST_HOVER")
-    ok = hover is not None and 0.0 < hover < 1.0
-    checks.append(PreflightCheck(
-        "param MOT_THST_HOVER", ok,
-        f"MOT_THST_HOVER = {hover:g} (hover thrust for body-rate setpoints)" if hover is not None
-        else "MOT_THST_HOVER not found (needed to convert thrust_n to normalised thrust)"))
     return checks
+
+
+def thrust_checks(params: dict[str, float], limits: VehicleLimits) -> list[PreflightCheck]:
+    """Does a thrust in newtons mean what it says on this vehicle (vehicle/thrust.py)? The hover
+    thrust was learned, the battery's sag is compensated, the mission's thrust_max_n exists."""
+    hover = params.get("MOT_THST_HOVER")
+    learned = thrust.hover_learning_problem(params)
+    checks = [PreflightCheck("param MOT_THST_HOVER", learned is None, learned or (
+        f"MOT_THST_HOVER = {hover:g}: {limits.hover_thrust_n:.1f} N (m g) -> {hover:g}, full throttle "
+        f"{limits.hover_thrust_n / hover:.1f} N"))]
+    battery = thrust.battery_compensation_problem(params)
+    if "MOT_BAT_VOLT_MAX" in params:
+        checks.append(PreflightCheck("param MOT_BAT_VOLT_MAX", battery is None, battery or (
+            f"battery voltage compensation {params.get('MOT_BAT_VOLT_MIN', float('nan')):g}-"
+            f"{params['MOT_BAT_VOLT_MAX']:g} V")))
+    if learned is None:
+        limit = thrust.thrust_limit_problem(params, limits.hover_thrust_n, limits.thrust_max_n)
+        checks.append(PreflightCheck("thrust_max_n", limit is None, limit or (
+            f"vehicle.thrust_max_n {limits.thrust_max_n:g} N within full throttle "
+            f"{limits.hover_thrust_n / hover:.1f} N")))
+    return checks
+
+
+def position_sources(params: dict[str, float]) -> tuple[int | None, int | None]:
+    """(EK3_SRC1_POSXY, EK3_SRC1_POSZ) as read, None where the vehicle has no such parameter."""
+    def read(name: str) -> int | None:
+        value = params.get(name)
+        return int(value) if value is not None and math.isfinite(value) else None
+    return read("EK3_SRC1_POSXY"), read("EK3_SRC1_POSZ")
+
+
+def position_check(report: position_source.PositionReport, tolerance_m: float) -> PreflightCheck:
+    """The position gate before takeoff: the estimate good to the perch tolerance."""
+    verdict = position_source.assess(report, tolerance_m)
+    return PreflightCheck("position", verdict.ok, verdict.line)
 
 
 def shipped_values(params: dict[str, float], gcs_sysid: int) -> list[tuple[str, float]]:

@@ -20,6 +20,7 @@ from mavsdk.plugins.telemetry import LandedState, Telemetry
 
 from sparo_mission import frames
 from sparo_mission.types import Vec3, VehicleState
+from sparo_mission.vehicle import position_source as ps
 from sparo_mission.vehicle.mavlink_encoding import MAV_COMP_ID_AUTOPILOT1, MAV_MODE_FLAG_SAFETY_ARMED
 from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 
@@ -55,6 +56,16 @@ class TelemetryCache:
         self.armed = False
         self.system_status = -1
         self.status_texts: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=30)
+        # What the autopilot says about its position estimate (position_source.py): the newest
+        # EKF_STATUS_REPORT and GPS_RAW_INT with their arrival times, the external-navigation
+        # messages' arrival times (rate and age), and - once preflight has read EK3_SRC1_* - the
+        # gate that judges them against the perch tolerance on every vehicle_state().
+        self.ekf_report: tuple[float, ps.EkfStatus] | None = None
+        self.gps_report: tuple[float, ps.GpsFix] | None = None
+        self.extnav_stamps: collections.deque[float] = collections.deque(maxlen=50)
+        self.extnav_sigma_m = math.nan
+        self.position_sources: tuple[int | None, int | None] | None = None   # EK3_SRC1_POSXY, _POSZ
+        self.position_tolerance_m: float | None = None
         self._subscriptions: list[tuple[Callable[[object], None], object]] = []
 
     # -- subscriptions ----------------------------------------------------------------------------
@@ -71,6 +82,10 @@ class TelemetryCache:
             (tel.subscribe_home(self._on_home), tel.unsubscribe_home),
             (tel.subscribe_status_text(self._on_status_text), tel.unsubscribe_status_text),
             (direct.subscribe_message("HEARTBEAT", self._on_heartbeat), direct.unsubscribe_message),
+            (direct.subscribe_message("EKF_STATUS_REPORT", self._on_ekf_status), direct.unsubscribe_message),
+            (direct.subscribe_message("GPS_RAW_INT", self._on_gps_raw), direct.unsubscribe_message),
+            (direct.subscribe_message("VISION_POSITION_ESTIMATE", self._on_extnav), direct.unsubscribe_message),
+            (direct.subscribe_message("ODOMETRY", self._on_extnav), direct.unsubscribe_message),
         ]
         self._subscriptions = [(unsubscribe, handle) for handle, unsubscribe in subs]
 
@@ -149,7 +164,67 @@ class TelemetryCache:
         if change is not None and self.on_mode_change is not None:
             self.on_mode_change(*change)
 
+    def _on_ekf_status(self, message, _user_data=None) -> None:
+        try:
+            f = json.loads(message.fields_json)
+            report = ps.EkfStatus(flags=int(f["flags"]), velocity_ratio=float(f["velocity_variance"]),
+                                  pos_horiz_ratio=float(f["pos_horiz_variance"]),
+                                  pos_vert_ratio=float(f["pos_vert_variance"]))
+        except (ValueError, KeyError, TypeError):
+            return
+        self.ekf_report = (self._clock(), report)
+
+    def _on_gps_raw(self, message, _user_data=None) -> None:
+        try:
+            f = json.loads(message.fields_json)
+            # h_acc / v_acc [mm] are MAVLink 2 extensions; 0 (or absent) = not reported
+            h_acc, v_acc = int(f.get("h_acc", 0) or 0), int(f.get("v_acc", 0) or 0)
+            report = ps.GpsFix(fix_type=int(f["fix_type"]), h_acc_m=h_acc / 1000.0 if h_acc > 0 else math.nan,
+                               v_acc_m=v_acc / 1000.0 if v_acc > 0 else math.nan)
+        except (ValueError, KeyError, TypeError):
+            return
+        self.gps_report = (self._clock(), report)
+
+    def _on_extnav(self, message, _user_data=None) -> None:
+        """VISION_POSITION_ESTIMATE or ODOMETRY passing our link (a mocap/VIO forwarder beside us)."""
+        self.extnav_stamps.append(self._clock())
+        try:
+            f = json.loads(message.fields_json)
+            cov = f.get("covariance") or f.get("pose_covariance") or []
+            # upper-triangular row-major: x, y, z variances at 0, 6, 11 (NaN in [0]: unknown)
+            variances = [float(cov[i]) for i in (0, 6, 11) if i < len(cov)]
+            self.extnav_sigma_m = (math.sqrt(max(variances)) if variances and all(math.isfinite(v) and v >= 0
+                                                                                  for v in variances) else math.nan)
+        except (ValueError, KeyError, TypeError):
+            self.extnav_sigma_m = math.nan
+
     # -- reading ----------------------------------------------------------------------------------
+    def position_report(self) -> ps.PositionReport:
+        """What the autopilot says about its position estimate now (ages from our clock)."""
+        now_s = self._clock()
+        xy, z = self.position_sources or (None, None)
+        ekf = gps = extnav = None
+        if self.ekf_report is not None:
+            t_s, e = self.ekf_report
+            ekf = ps.EkfStatus(e.flags, e.velocity_ratio, e.pos_horiz_ratio, e.pos_vert_ratio, age_s=now_s - t_s)
+        if self.gps_report is not None:
+            t_s, g = self.gps_report
+            gps = ps.GpsFix(g.fix_type, g.h_acc_m, g.v_acc_m, age_s=now_s - t_s)
+        stamps = list(self.extnav_stamps)
+        if stamps:
+            span_s = stamps[-1] - stamps[0]
+            rate_hz = (len(stamps) - 1) / span_s if len(stamps) > 1 and span_s > 0 else 0.0
+            extnav = ps.ExtNavStream(rate_hz=rate_hz, age_s=now_s - stamps[-1], sigma_m=self.extnav_sigma_m)
+        return ps.PositionReport(source_xy=xy, source_z=z, ekf=ekf, gps=gps, extnav=extnav)
+
+    def position_problem(self) -> str | None:
+        """The gate's verdict line when the estimate is not good to the perch tolerance (None: good,
+        or the gate is not armed yet: preflight sets the sources and the tolerance)."""
+        if self.position_sources is None or self.position_tolerance_m is None:
+            return None
+        verdict = ps.assess(self.position_report(), self.position_tolerance_m)
+        return None if verdict.ok else verdict.line
+
     def in_air(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.TAKING_OFF, LandedState.LANDING)
 
@@ -206,4 +281,5 @@ class TelemetryCache:
             armable=self.armable(),
             link_age_s=link_age_s,
             mode_external=self.modes.external,
+            position_problem=self.position_problem(),
         )
