@@ -12,8 +12,8 @@ controller unchanged (ModeGuided::angle_control_run -> set_throttle_out(thrust, 
    + e r^2, and the actuator curve divides by V / V_max again: the throttle becomes thrust that is
    independent of the battery - the thrust at full throttle on a full pack times the throttle -
    until the pack cannot give it (throttle above lift_max saturates). With MOT_BAT_VOLT_MAX 0
-   (ArduCopter's default) there is no compensation: the same throttle gives ~19 % less thrust on a
-   4S pack at 3.7 V/cell than at 4.2 V/cell (f(0.88) = 0.81 at MOT_THST_EXPO 0.65).
+   (ArduCopter's default) there is no compensation: the hover throttle gives ~17 % less thrust on a
+   4S pack at 3.7 V/cell than at 4.2 V/cell (MOT_THST_EXPO 0.65; tests/unit/test_thrust_mapping.py).
 3. **thrust curve** (MOT_THST_EXPO e): the actuator is r with f(r) = throttle x lift_max: the
    throttle is linear in thrust, whatever the motors' curve, once MOT_THST_EXPO matches them.
 4. **MOT_THST_HOVER**: the throttle ArduCopter learned to hover at (MOT_HOVER_LEARN 2: learned in
@@ -91,7 +91,7 @@ def battery_compensation_problem(params: dict[str, float]) -> str | None:
         return None
     fix = "fix: set MOT_BAT_VOLT_MAX to 4.2 V x cells and MOT_BAT_VOLT_MIN to 3.3 V x cells"
     if v_max <= 0.0:
-        return ("MOT_BAT_VOLT_MAX = 0: no battery voltage compensation, the same thrust command gives ~19 % less "
+        return ("MOT_BAT_VOLT_MAX = 0: no battery voltage compensation, the hover thrust command gives ~17 % less "
                 "thrust on a 4S pack at 3.7 V/cell than at 4.2 V/cell; " + fix)
     if v_min is not None and v_min >= v_max:
         return f"MOT_BAT_VOLT_MIN {v_min:g} >= MOT_BAT_VOLT_MAX {v_max:g}: compensation off; " + fix

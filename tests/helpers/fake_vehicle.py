@@ -51,6 +51,7 @@ class FakeVehicle:
         self.reject_sends = 0               # the next this many setpoints are refused (ValueError), as
                                             # SetpointCheck refuses one: never reach the vehicle
         self.reject_when = None             # or a predicate: refuse every setpoint it holds for
+        self.position_problem: str | None = None   # the position gate's verdict line (None: good)
         # -- state
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
@@ -172,7 +173,8 @@ class FakeVehicle:
                 stamp_s=now, p_m=tuple(self.p), v_m_s=tuple(self.v),
                 q=(math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)), yaw_rad=self.yaw,
                 armed=self.armed, mode=self.mode, in_air=self.in_air, battery_pct=self.battery_pct,
-                link_ok=self.link_ok, home_set=True, armable=True, mode_external=self.modes.external)
+                link_ok=self.link_ok, home_set=True, armable=True, mode_external=self.modes.external,
+                position_problem=self.position_problem)
             self.history.append({"t": now, "p": tuple(self.p), "gripper": self.gripper,
                                  "yaw": self.yaw_cont, "attached": self.attached_to, "mode": self.mode,
                                  "armed": self.armed})
