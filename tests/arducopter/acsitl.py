@@ -34,11 +34,12 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 @contextmanager
-def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool = False):
+def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool = False,
+               position_source: str = "rtk"):
     """ArduPilot's own SITL copter (its physics), wiped, through sitl/run_arducopter.sh --udp:
-    yields the pymavlink/MAVSDK URL it sends MAVLink to."""
+    yields the UDP port it sends MAVLink to. `position_source`: rtk (SIM_GPS1_ACC 0.01) or gps (1.5)."""
     cmd = ["bash", str(ROOT / "sitl" / "run_arducopter.sh"), str(binary), "--udp", "--instance", str(instance),
-           "--wipe"] + (["--legacy"] if legacy else [])
+           "--wipe", "--position-source", position_source] + (["--legacy"] if legacy else [])
     env = {**os.environ, "SPARO_SITL_RUN_DIR": str(log_path.parent)}
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=env)
