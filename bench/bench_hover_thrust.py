@@ -118,7 +118,10 @@ async def measure(kind: str, binary: str, hold_s: float, learn_s: float, instanc
         hover_learned = await link.refresh_hover_thrust()
         second = climb(await stream_for(link, lambda: at_hover, hold_s))
         await stream_for(link, lambda: hold, 3.0)
-        await link.land()
+        try:
+            await link.land()
+        except Exception as exc:  # noqa: BLE001 - the measurement is done; SITL is stopped anyway
+            print(f"bench_hover_thrust: land: {exc}", file=sys.stderr)
         return {"vehicle": kind, "binary": binary, "mass_kg": mission.vehicle.mass_kg,
                 "hover_thrust_n": round(hover_n, 3), "preflight_failures": failures,
                 "mot_thst_hover_preflight": hover_preflight, "mot_thst_hover_after_hover": hover_learned,
