@@ -177,7 +177,7 @@ def dry_run_options(args: argparse.Namespace) -> dict:
         opts["gcs"] = args.gcs
     if args.position_source is not None:
         if args.vehicle == "arducopter" and args.position_source == "extnav":
-            raise MissionError(["--position-source: extnav is offered by --vehicle sim only (rtk or gps here)"])
+            raise _invalid(["--position-source: extnav is offered by --vehicle sim only (rtk or gps here)"])
         opts["sim_args"] = ["--position-source", args.position_source]
     problem = simulated_vehicle.dry_run_arguments_problem(**{k: v for k, v in opts.items() if k != "sim_args"})
     if problem:

@@ -117,6 +117,22 @@ def test_dry_run_bad_vehicle_arguments_are_exit_2_one_line_nothing_started(monke
     assert fake.calls == []
 
 
+def test_dry_run_position_source_reaches_the_simulated_vehicle(monkeypatch, tmp_path, capsys):
+    exe = _executable(tmp_path / "arducopter")
+    fake = _Recorder()
+    monkeypatch.setattr(simulated_vehicle, "dry_run", fake)
+    assert cli.main(["dry-run", "--position-source", "gps", "--log-dir", str(tmp_path / "log")]) == 0
+    assert cli.main(["dry-run", "--vehicle", "arducopter", "--arducopter", str(exe), "--position-source", "rtk",
+                     "--log-dir", str(tmp_path / "log")]) == 0
+    (_, sim), (_, arducopter) = fake.calls
+    assert sim["sim_args"] == ["--position-source", "gps"] and arducopter["sim_args"] == ["--position-source", "rtk"]
+    # ArduCopter SITL has no external-navigation source here: one line, exit 2, nothing started
+    assert cli.main(["dry-run", "--vehicle", "arducopter", "--arducopter", str(exe), "--position-source",
+                     "extnav"]) == ExitCode.INVALID_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "extnav is offered by --vehicle sim only" in err[0] and len(fake.calls) == 2
+
+
 def test_dry_run_unknown_vehicle_is_an_argparse_error_exit_2(monkeypatch, capsys):
     fake = _Recorder()
     monkeypatch.setattr(simulated_vehicle, "dry_run", fake)

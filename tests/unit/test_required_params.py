@@ -141,17 +141,21 @@ def test_run_arducopter_script_builds_the_sitl_command(tmp_path):
     assert tcp.returncode == 0, tcp.stderr
     assert "--serial0 tcp:0" in tcp.stdout and "-I 0" in tcp.stdout and "--model x" in tcp.stdout
     # ArduPilot's SITL defaults first (a wiped SITL arms only with copter.parm), the X frame
-    # file for the X model, ours, then the SITL battery thresholds - the last file wins
+    # file for the X model, ours, then the SITL battery thresholds and the position source (RTK-like
+    # by default) - the last file wins
     assert [Path(f).name for f in _defaults_of(tcp.stdout)] == [
-        "copter.parm", "copter-X.parm", "sparo-arducopter.parm", "sitl-quad.parm"]
+        "copter.parm", "copter-X.parm", "sparo-arducopter.parm", "sitl-quad.parm", "sitl-rtk.parm"]
     assert _defaults_of(tcp.stdout)[0] == str(params / "copter.parm")
     assert "tcpout://127.0.0.1:5760" in tcp.stderr
-    udp = subprocess.run([str(script), str(fake), "--udp", "--instance", "2", "--legacy", "--model", "+", "--dry"],
-                         capture_output=True, text=True, timeout=30, env=env)
+    udp = subprocess.run([str(script), str(fake), "--udp", "--instance", "2", "--legacy", "--model", "+",
+                          "--position-source", "gps", "--dry"], capture_output=True, text=True, timeout=30, env=env)
     assert "udpclient:127.0.0.1:14570" in udp.stdout and "-I 2" in udp.stdout and "--model +" in udp.stdout
     assert [Path(f).name for f in _defaults_of(udp.stdout)] == [   # plus frame: copter.parm's FRAME_TYPE 0
-        "copter.parm", "sparo-arducopter-legacy.parm", "sitl-quad.parm"]
+        "copter.parm", "sparo-arducopter-legacy.parm", "sitl-quad.parm", "sitl-gps.parm"]
     assert "udpin://127.0.0.1:14570" in udp.stderr
+    wrong = subprocess.run([str(script), str(fake), "--position-source", "vicon", "--dry"], capture_output=True,
+                           text=True, timeout=30, env=env)
+    assert wrong.returncode == 2 and "--position-source must be rtk or gps" in wrong.stderr
     bad = subprocess.run([str(script), str(tmp_path / "missing")], capture_output=True, text=True, timeout=30)
     assert bad.returncode == 2 and "not an executable" in bad.stderr
     lone = tmp_path / "arducopter"
