@@ -26,6 +26,8 @@ from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 
 _log = logging.getLogger(__name__)
 
+VERDICT_PERIOD_S = 0.05   # the position gate judges the newest reports at most this often
+
 
 class TelemetryCache:
     def __init__(self, *, clock: Callable[[], float], modes: ModeTracker, link_timeout_s: float,
@@ -66,6 +68,8 @@ class TelemetryCache:
         self.extnav_sigma_m = math.nan
         self.position_sources: tuple[int | None, int | None] | None = None   # EK3_SRC1_POSXY, _POSZ
         self.position_tolerance_m: float | None = None
+        self._verdict: str | None = None
+        self._verdict_at_s = -math.inf
         self._subscriptions: list[tuple[Callable[[object], None], object]] = []
 
     # -- subscriptions ----------------------------------------------------------------------------
@@ -219,11 +223,16 @@ class TelemetryCache:
 
     def position_problem(self) -> str | None:
         """The gate's verdict line when the estimate is not good to the perch tolerance (None: good,
-        or the gate is not armed yet: preflight sets the sources and the tolerance)."""
+        or the gate is not armed yet: preflight sets the sources and the tolerance). Judged at most
+        every VERDICT_PERIOD_S: the reports arrive at 5 Hz and their ages matter at 0.3 s, while
+        vehicle_state() is called many times per 10 ms tick on the streaming loop."""
         if self.position_sources is None or self.position_tolerance_m is None:
             return None
-        verdict = ps.assess(self.position_report(), self.position_tolerance_m)
-        return None if verdict.ok else verdict.line
+        now_s = self._clock()
+        if now_s - self._verdict_at_s >= VERDICT_PERIOD_S:
+            verdict = ps.assess(self.position_report(), self.position_tolerance_m)
+            self._verdict, self._verdict_at_s = (None if verdict.ok else verdict.line), now_s
+        return self._verdict
 
     def in_air(self) -> bool:
         return self.landed_state in (LandedState.IN_AIR, LandedState.TAKING_OFF, LandedState.LANDING)
