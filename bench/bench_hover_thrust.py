@@ -122,7 +122,7 @@ async def measure(kind: str, binary: str, hold_s: float, learn_s: float, instanc
             await link.land()
         except Exception as exc:  # noqa: BLE001 - the measurement is done; SITL is stopped anyway
             print(f"bench_hover_thrust: land: {exc}", file=sys.stderr)
-        return {"vehicle": kind, "binary": binary, "mass_kg": mission.vehicle.mass_kg,
+        return {"vehicle": kind, "binary": Path(binary).name, "mass_kg": mission.vehicle.mass_kg,
                 "hover_thrust_n": round(hover_n, 3), "preflight_failures": failures,
                 "mot_thst_hover_preflight": hover_preflight, "mot_thst_hover_after_hover": hover_learned,
                 "with_preflight_value": first, "with_learned_value": second, "hold_s": hold_s, "learn_s": learn_s}
