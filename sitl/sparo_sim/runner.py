@@ -51,6 +51,7 @@ class SimConfig:
     # BRAKE's tail and a velocity step worse (README, "What still differs"): not the default until
     # the reason in ArduCopter's code is found.
     lean_shaping_speed: float = 1.0
+    position_source: str = "rtk"   # sparo_sim.position_source.PROFILES: rtk, gps or extnav
 
 
 def controller_params(params: ParamTable, base=None):
@@ -105,6 +106,11 @@ class Simulator:
         self.physics.reset((0.0, 0.0, 0.0), 0.0, new_flight=False)
         params = ParamTable(config.param_names)
         params.set("MOT_THST_HOVER", round(self.physics.frame.hover_thrust_fraction, 3))
+        from sparo_sim.position_source import PROFILES
+        source = PROFILES[config.position_source]          # KeyError: an unknown profile
+        params.set("EK3_SRC1_POSXY", source.source_xy)
+        params.set("EK3_SRC1_VELXY", source.source_xy)
+        params.set("EK3_SRC1_POSZ", source.source_z)
         if controller is None:
             from dataclasses import replace
 
@@ -117,7 +123,8 @@ class Simulator:
             direction, address = config.mavlink
             self.link = MavlinkLink(direction, address, self.faults, gcs=config.gcs)
         self.autopilot = Autopilot(self.link, params, AutopilotOptions(ekf_ready_s=config.ekf_ready_s,
-                                                                       stream_default=config.stream_default),
+                                                                       stream_default=config.stream_default,
+                                                                       position_source=config.position_source),
                                    self.faults)
         self.truth = None
         if config.truth_port is not None:
