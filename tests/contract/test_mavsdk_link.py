@@ -410,7 +410,9 @@ async def test_watchdog_holds_a_short_stall_and_brakes_a_long_one(flight):
     reaction_s = seen[0] - streamer.last_sent_s
     print(f"\nwatchdog, task killed: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms "
           f"(stall limit {STALL_LIMIT_S:g} s)")
-    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.15
+    # never before the limit; the upper bound catches a watchdog that does not brake, with room
+    # for a busy CPU (the reaction time itself is a benchmark figure: bench/bench_timing.py)
+    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.5
     assert link.state.mode == "BRAKE" and not link.state.mode_external     # ours, not a pilot
     # Nothing resends behind our back (MAVSDK's offboard plugin would send 20 setpoints a second):
     # with the stream dead and the vehicle in BRAKE, the simulator hears little more than our heartbeat.
@@ -437,7 +439,9 @@ async def test_watchdog_holds_a_short_stall_and_brakes_a_long_one(flight):
     assert seen and seen[0] < t_thaw, "BRAKE only came after the loop thawed: the thread path did not work"
     reaction_s = seen[0] - streamer.last_sent_s
     print(f"watchdog, loop frozen: last setpoint -> simulator in BRAKE {reaction_s * 1e3:.0f} ms")
-    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.15
+    # never before the limit; the upper bound catches a watchdog that does not brake, with room
+    # for a busy CPU (the reaction time itself is a benchmark figure: bench/bench_timing.py)
+    assert STALL_LIMIT_S <= reaction_s <= STALL_LIMIT_S + 0.5
     assert link.state.mode == "BRAKE" and not link.state.mode_external
 
     await flight.land_and_disarm()

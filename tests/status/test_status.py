@@ -2,7 +2,6 @@
 terminal, the rich panel on one), the status text."""
 import io
 import json
-import time
 
 from rich.console import Console
 
@@ -82,17 +81,6 @@ def test_rich_view_renders_on_a_terminal():
     text = buf.getvalue()
     for part in ("perch", "branch-1", "contact", "90%", "55.0 Hz", "0.90 s", "20%", "GUIDED"):
         assert part in text, part
-
-
-def test_feeding_is_cheap():
-    view = StatusView(io.StringIO(), tty=True, console=Console(file=io.StringIO(), force_terminal=True))
-    snap = {"phase": "approach", "setpoints_sent": 0}
-    t0 = time.perf_counter()
-    for i in range(10_000):
-        snap = {"phase": "approach", "setpoints_sent": i}
-        view.on_status(snap)
-    per_call_s = (time.perf_counter() - t0) / 10_000
-    assert per_call_s < 20e-6                                        # vs a 10 ms stream period
 
 
 def test_replay_of_a_flight_log(tmp_path):

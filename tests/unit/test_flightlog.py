@@ -101,18 +101,20 @@ def test_close_is_idempotent_and_later_writes_are_dropped(tmp_path):
     assert len(read_lines(path)) == 1
 
 
-def test_full_rate_is_cheap(tmp_path):
+def test_full_rate_keeps_every_line(tmp_path):
+    """2,000 setpoint + telemetry pairs (20 s at 100 Hz) all arrive, in order. What a pair costs is a
+    benchmark figure (bench/bench_timing.py, bench/results/timing.md), not a pass/fail here."""
     path = tmp_path / "flight.jsonl"
     state = VehicleState(stamp_s=time.monotonic(), p_m=(1.0, 2.0, 3.0))
     sp = PositionTarget(p_m=(1.0, 2.0, 3.0), v_m_s=(0.1, 0.2, 0.3), a_m_s2=(0.0, 0.0, 0.1), yaw_rad=0.3)
     with FlightLog(path) as log:
-        t0 = time.perf_counter()
         for _ in range(2000):
             log.setpoint(sp)
             log.telemetry(state)
-        per_pair_s = (time.perf_counter() - t0) / 2000
-    assert per_pair_s < 200e-6, f"{per_pair_s * 1e6:.0f} us per setpoint+telemetry line"
-    assert len(read_lines(path)) == 4000
+    lines = read_lines(path)
+    assert len(lines) == 4000
+    assert [x["kind"] for x in lines[:4]] == ["setpoint", "telemetry", "setpoint", "telemetry"]
+    assert lines[-2]["p"] == [1.0, 2.0, 3.0]
 
 
 def test_lines_stay_in_order_with_concurrent_flushes(tmp_path):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 
 import pytest
 
@@ -163,17 +162,6 @@ def test_numpy_floats_accepted(check):
     sp = PositionTarget(p_m=tuple(np.array([1.0, 2.0, 1.5])), yaw_rad=np.float64(0.1))
     check.check(sp)
     encode(sp)
-
-
-def test_check_and_encode_are_cheap(check):
-    sp = good_pva()
-    durations = []
-    for _ in range(300):
-        t0 = time.perf_counter()
-        check.check(sp)
-        json.dumps(encode(sp)[1])
-        durations.append(time.perf_counter() - t0)
-    assert sorted(durations)[150] < 200e-6
 
 
 def test_send_timer_reports_slow_sends_once():

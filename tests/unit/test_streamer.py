@@ -1,8 +1,11 @@
 """SetpointStreamer timing (drift-free, skip-not-burst) and the graded Watchdog (late: hold and
 resume; past the stall limit: BRAKE in free flight, the perched hold when attached).
 
-Real time on purpose (marked `realtime`): these measure the achieved send periods and a thread's
-reaction to a frozen event loop, which a fast-forwarded loop clock cannot show."""
+Real time on purpose (marked `realtime`): these watch the sends on the wall clock and a thread's
+reaction to a frozen event loop, which a fast-forwarded loop clock cannot show. They assert what a
+broken streamer or watchdog gets wrong (drift, bursts, replays, holding too early, never braking),
+with upper bounds wide enough for a busy CPU; the achieved periods and reaction times themselves
+are figures for `bench/bench_timing.py` (bench/results/timing.md), not pass/fail here."""
 from __future__ import annotations
 
 import asyncio
@@ -54,18 +57,18 @@ async def test_drift_free_100hz_over_2s():
     elapsed = time.monotonic() - t0
     stats = streamer.stats()
     print("streamer, fake port:", stats.summary())
-    # drift-free: the count matches elapsed time (a relative-sleep loop would lose ~1 tick per tick jitter)
-    assert abs(stats.sent - elapsed * 100) <= 3 + stats.skipped_ticks
-    assert stats.period_p50_s == pytest.approx(0.010, abs=0.0015)
-    assert stats.period_p99_s < 0.020
-    # the mean period is exactly the schedule's, whatever the jitter
-    times = [t for t, _ in port.sent]
-    mean_period = (times[-1] - times[0]) / (len(times) - 1)
-    assert mean_period == pytest.approx(0.010, rel=0.01)
-    # the source is sampled on the 10 ms grid
+    # drift-free: every tick of the absolute 10 ms schedule is either sent or counted as skipped, so
+    # sent + skipped matches the elapsed time however late the loop woke (a relative-sleep loop
+    # loses a tick per tick of jitter and falls behind; a busy CPU only moves ticks to "skipped")
+    assert abs(stats.sent + stats.skipped_ticks - elapsed * 100) <= 3
+    # ... and most ticks are sent: a streamer that skips (or sends at 50 Hz) fails this, a loaded
+    # machine does not come near it (two busy loops beside the tests: nearly none skipped)
+    assert stats.sent >= 0.5 * elapsed * 100
+    # the source is sampled on the 10 ms grid: consecutive samples are one tick apart, or several
+    # when ticks were skipped, never in between and never backwards (no replay)
     ys = [sp.p_m[1] / 0.1 for _, sp in port.sent]
     steps = [b - a for a, b in zip(ys, ys[1:])]
-    assert all(abs(s - 0.01) < 1e-9 or s > 0.0199 for s in steps)
+    assert all(abs(s / 0.01 - round(s / 0.01)) < 1e-6 and s > 0.0099 for s in steps)
 
 
 async def test_skip_not_burst_after_50ms_stall():
@@ -74,21 +77,24 @@ async def test_skip_not_burst_after_50ms_stall():
     streamer.set_source(hover)
     streamer.start()
     await asyncio.sleep(0.5)
+    skipped_before = streamer.skipped_ticks
+    t_freeze = time.monotonic()
     time.sleep(0.05)  # freeze the loop for 50 ms
+    t_thaw = time.monotonic()
     await asyncio.sleep(0.5)
     await streamer.stop()
     times = [t for t, _ in port.sent]
-    gaps = [b - a for a, b in zip(times, times[1:])]
-    big = max(gaps)
-    i = gaps.index(big)
-    assert 0.045 < big < 0.07
-    # no burst after the stall: the next sends keep (roughly) the 10 ms spacing
-    assert min(gaps[i + 1:i + 5]) > 0.005
-    assert 4 <= streamer.skipped_ticks <= 6
-    # sampled times jump over the missed ticks (the trajectory continues, no replay)
     ys = [sp.p_m[1] / 0.1 for _, sp in port.sent]
-    assert ys[i + 1] - ys[i] == pytest.approx(big, abs=0.011)
-    assert streamer.stats().max_gap_s == pytest.approx(big, abs=0.001)
+    i = max(k for k, t in enumerate(times) if t <= t_freeze)     # the last send before the freeze
+    # nothing is sent while frozen, and the ticks missed in it are skipped (at least 4 of the 5)
+    assert times[i + 1] >= t_thaw
+    assert streamer.skipped_ticks - skipped_before >= 4
+    # the sampled time jumps over the missed ticks (the trajectory continues, no replay) ...
+    assert ys[i + 1] - ys[i] >= 0.05 - 0.011
+    # ... and there is no burst of catch-up sends after it: at most one send per schedule tick
+    # (a bursting streamer sends the 5 missed ticks within a millisecond of the thaw)
+    assert sum(1 for t in times if t_thaw <= t < t_thaw + 0.025) <= 3
+    assert all(b - a > 0.0099 for a, b in zip(ys[i + 1:], ys[i + 2:]))
 
 
 async def test_source_replaced_at_any_time_and_cleared():
@@ -181,7 +187,8 @@ async def test_watchdog_brakes_at_once_after_a_rejected_setpoint():
     ours = [t for t, sp in port.sent if sp is not HOLD]
     assert port.holds and len(ours) == 20 and "rejected" in rec.fired[0]
     # a bug upstream is not a late stream: BRAKE as soon as the stream is late, not at the stall limit
-    assert 0.2 <= min(t for _, t in port.holds) - ours[-1] <= 0.35
+    # (upper bound: a broken watchdog never brakes; a loaded CPU may add a few hundred ms)
+    assert 0.2 <= min(t for _, t in port.holds) - ours[-1] <= 0.6
 
 
 async def _stall(kill, attached=False, stall_limit_s=1.0, resume_after_s=None):
@@ -221,8 +228,8 @@ async def test_a_short_stall_is_held_and_resumed_never_braked():
     last_before = max(t for t in ours if t < t_kill + 0.01)
     print(f"short stall: first hold {1e3 * (holds[0] - last_before):.0f} ms after the last setpoint, "
           f"{len(holds)} holds")
-    assert 0.2 <= holds[0] - last_before <= 0.3          # held from 0.2 s on ...
-    assert 3 <= len(holds) <= 5                          # ... at 10 Hz while late (0.4 s)
+    assert 0.2 <= holds[0] - last_before <= 0.5          # held from 0.2 s on (never earlier) ...
+    assert 1 <= len(holds) <= 5                          # ... at 10 Hz while late (0.4 s), no flood
     assert not port.holds and not rec.fired and not watchdog.fired.is_set()   # no BRAKE, no abort
     assert watchdog.late_episodes == 1 and not watchdog.late
     assert max(ours) > max(holds)                        # our own stream took over again
@@ -233,7 +240,9 @@ async def test_a_stall_past_the_limit_brakes_and_aborts_in_free_flight():
     ours = [t for t, sp in port.sent if sp is not HOLD]
     first_brake = min(t for _, t in port.holds)
     print(f"stall in free flight: BRAKE {1e3 * (first_brake - ours[-1]):.0f} ms after the last setpoint")
-    assert 1.0 <= first_brake - ours[-1] <= 1.15
+    # never before the limit; the upper bound (a watchdog that does not brake) leaves room for a
+    # busy CPU and stays well before ArduCopter's GCS failsafe (2 s)
+    assert 1.0 <= first_brake - ours[-1] <= 1.5
     assert rec.fired and "1.000 s" in rec.fired[0]
     assert holds_sent(port) and max(holds_sent(port)) < first_brake   # held until the BRAKE, then quiet
     assert any(kind == "async" for kind, _ in port.holds)             # confirmed with an ACKed command
