@@ -48,9 +48,15 @@ def _error(message: str) -> None:
 
 
 def _load_mission(path: str | None) -> Mission:
+    """The validated mission (None -> the packaged default); a valid mission that looks wrong (a far
+    target, a flight longer than the battery) is said on stderr, one warning line each."""
     from sparo_mission.mission import load
+    from sparo_mission.mission.plausibility import plausibility_warnings
 
-    return load(path)  # None -> packaged default
+    mission = load(path)
+    for line in plausibility_warnings(mission):
+        _error(f"warning: {line}")
+    return mission
 
 
 def _envelope(args: argparse.Namespace):

@@ -140,9 +140,12 @@ class Physics:
 
     @staticmethod
     def frame_for(world: World, payload_kg: float = 0.0) -> QuadFrame:
-        """The mission's quadrotor: ``vehicle.mass_kg`` (or the default) plus payload, its gripper tip."""
+        """The mission's quadrotor: ``vehicle.mass_kg`` (or the default) plus the mission's
+        ``vehicle.payload_kg`` and ``payload_kg`` (``--payload-kg``: an extra the mission does not
+        know of), its gripper tip."""
         mass = world.vehicle_mass_kg if world.vehicle_mass_kg is not None else QuadFrame().mass_kg
-        return QuadFrame(mass_kg=mass, payload_kg=payload_kg, gripper_tip_frd_m=world.gripper_tip_frd_m)
+        return QuadFrame(mass_kg=mass, payload_kg=world.vehicle_payload_kg + payload_kg,
+                         gripper_tip_frd_m=world.gripper_tip_frd_m)
 
     # -- setup -------------------------------------------------------------------------------
     def reset(self, start_pos_ned_m=None, yaw_rad: float = 0.0, *, new_flight: bool = True) -> None:

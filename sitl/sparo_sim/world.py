@@ -175,6 +175,7 @@ class World:
     obstacles: tuple[SphereObstacle, ...] = ()
     start_ned_m: Vec3 = (0.0, 0.0, 0.0)
     vehicle_mass_kg: float | None = None
+    vehicle_payload_kg: float = 0.0   # ``vehicle.payload_kg``: carried on top of ``mass_kg``
     gripper_tip_frd_m: Vec3 = flu_to_frd(DEFAULT_TIP_OFFSET_FLU_M)
     ground_z_ned_m: float = 0.0
 
@@ -225,6 +226,7 @@ class World:
             obstacles=obstacles,
             start_ned_m=enu_to_ned(doc.get("start_m", (0.0, 0.0, 0.0))),
             vehicle_mass_kg=None if mass is None else float(mass),
+            vehicle_payload_kg=float(vehicle.get("payload_kg", 0.0) or 0.0),
             gripper_tip_frd_m=flu_to_frd(tip),
             ground_z_ned_m=float(ground_z_ned_m),
         )

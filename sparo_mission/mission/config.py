@@ -33,9 +33,15 @@ LIMIT_TOLERANCE = LimitTolerance()
 
 @dataclass(frozen=True)
 class VehicleLimits:
-    """Vehicle mass and the limits of eqs. (7)-(8)."""
+    """Vehicle mass and the limits of eqs. (7)-(8).
+
+    `mass_kg` is the vehicle as it stands on the ground ready to fly: airframe, SPARO gripper and
+    battery (the paper's 2.3 kg, sec. IV-A). `payload_kg` is anything carried on top of that (a
+    sensor, the paper's 1 kg extra for 3.3 kg). The vehicle flies, and the claws hold, the sum:
+    `total_mass_kg` is the m of eq. (4), the hover thrust and the mass the envelope is judged by."""
 
     mass_kg: float = 2.3                      # quadrotor + SPARO + battery (sec. IV-A)
+    payload_kg: float = 0.0                   # carried on top of mass_kg
     max_speed_m_s: float = 2.0                # v_max, eq. (7)
     max_accel_m_s2: float = 4.0               # a_max, eq. (7)
     max_body_rate_rad_s: float = math.radians(120.0)   # omega_max, eq. (7)
@@ -43,9 +49,18 @@ class VehicleLimits:
     thrust_max_n: float = 45.0                # tau_max, eq. (8)
     max_tilt_rad: float = math.radians(35.0)  # lean-angle limit of the autopilot (ANGLE_MAX)
 
+    # Hover time on a full pack with the whole mass: the budget a mission's estimated flight time is
+    # warned against (a Hexsoon EDU-450 class quad on a 4S 5 Ah pack hovers ~12 min; 10 min is a margin)
+    hover_endurance_s: float = 600.0
+
+    @property
+    def total_mass_kg(self) -> float:
+        """m of eq. (4): vehicle with gripper and battery, plus payload."""
+        return self.mass_kg + self.payload_kg
+
     @property
     def hover_thrust_n(self) -> float:
-        return self.mass_kg * GRAVITY_M_S2
+        return self.total_mass_kg * GRAVITY_M_S2
 
 
 @dataclass(frozen=True)
@@ -57,6 +72,7 @@ class GripperGeometry:
     height_m: float = 0.08                    # h_g
     max_diameter_m: float = 0.15              # larger targets fail to trigger closure
     activation_force_n: float = 9.0           # force on the activation surface that snaps it shut
+    holding_capacity_kg: float = 6.0          # the mass the closed claws hold hanging (sec. IV-A: about 6 kg)
 
     @property
     def alpha_min_rad(self) -> float:

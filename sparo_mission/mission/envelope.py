@@ -8,7 +8,7 @@ imports the simulator). The one measured for the default gripper ships with the 
 (`envelope_default.json`, with its provenance); `--envelope FILE` points to another one.
 
 What is checked (each a warning line `field.path: reason`, `--strict` makes them errors):
-- `vehicle.mass_kg` against the masses the envelope was measured for (outside: the nearest is used);
+- `vehicle.mass_kg` + `payload_kg` (the flying mass) against the masses the envelope was measured for (outside: the nearest is used);
 - `targets[i].diameter_m` (and `section`) against the diameters that perched from below for that
   mass (between two measured masses: both must perch, the more conservative wins);
 - with a plan only (`plan`): the tip's approach at contact - the angle from the vertical in the plane
@@ -162,7 +162,7 @@ def _source(env: dict) -> str:
 def check(mission: Mission, env: dict, approaches: dict[int, ContactApproach] | None = None) -> list[str]:
     """Warning lines `field.path: reason` for everything outside the envelope (empty: all inside)."""
     out: list[str] = []
-    mass = mission.vehicle.mass_kg
+    mass = mission.vehicle.total_mass_kg   # what the claws catch and hold: payload included
     mass_noted = False
     for i, t in enumerate(mission.targets):
         section = getattr(t, "section", "round")
@@ -173,7 +173,8 @@ def check(mission: Mission, env: dict, approaches: dict[int, ContactApproach] | 
         keys, mass_off = _mass_keys(env, section, mass)
         if mass_off and not mass_noted:
             measured = sorted(float(k) for k in env["map"][section])
-            out.append(f"vehicle.mass_kg: {mass:g} kg is outside {_source(env)} "
+            what = "vehicle.mass_kg" + (" + payload_kg" if mission.vehicle.payload_kg else "")
+            out.append(f"{what}: {mass:g} kg is outside {_source(env)} "
                        f"({measured[0]:g}-{measured[-1]:g} kg) by {mass_off}; judged by the {float(keys[0]):g} kg map")
             mass_noted = True
         for k in keys:
@@ -242,7 +243,7 @@ def resolve_contact_angle(mission: Mission, env: dict) -> float | None:
     mission's targets at its mass [rad]; None when a target has none (the check names it)."""
     limits = []
     for t in mission.targets:
-        a = max_contact_angle_deg(env, t.diameter_m, mission.vehicle.mass_kg, getattr(t, "section", "round"))
+        a = max_contact_angle_deg(env, t.diameter_m, mission.vehicle.total_mass_kg, getattr(t, "section", "round"))
         if a is None:
             return None
         limits.append(a)

@@ -31,15 +31,27 @@ def _vehicle(m: Mission) -> list[str]:
     v = m.vehicle
     problems = []
     hover_n = v.hover_thrust_n
+    if v.total_mass_kg > m.gripper.holding_capacity_kg:
+        # the claws carry the whole vehicle while perched (motors idle): above their capacity it falls
+        problems.append(
+            f"vehicle.mass_kg: {_mass_words(v)} is above what the gripper holds hanging "
+            f"(gripper.holding_capacity_kg {m.gripper.holding_capacity_kg:g} kg): a perched vehicle would fall")
     if v.thrust_max_n < MIN_THRUST_TO_WEIGHT * hover_n:
         problems.append(
             f"vehicle.thrust_max_n: {v.thrust_max_n:g} N is too small to hover and manoeuvre: "
-            f"{v.mass_kg:g} kg needs {hover_n:.1f} N to hover, at least {MIN_THRUST_TO_WEIGHT * hover_n:.1f} N "
+            f"{v.total_mass_kg:g} kg needs {hover_n:.1f} N to hover, at least {MIN_THRUST_TO_WEIGHT * hover_n:.1f} N "
             f"(thrust/weight {MIN_THRUST_TO_WEIGHT})")
     if v.thrust_min_n >= min(v.thrust_max_n, hover_n):
         problems.append(f"vehicle.thrust_min_n: {v.thrust_min_n:g} N must be below the hover thrust "
                         f"{hover_n:.1f} N and below thrust_max_n")
     return problems
+
+
+def _mass_words(v) -> str:
+    """`2.3 kg` or `2.3 kg + payload 1 kg = 3.3 kg`: the figure the rules judge, as the file spells it."""
+    if v.payload_kg:
+        return f"{v.mass_kg:g} kg + payload_kg {v.payload_kg:g} kg = {v.total_mass_kg:g} kg"
+    return f"{v.mass_kg:g} kg"
 
 
 def _planner(m: Mission) -> list[str]:

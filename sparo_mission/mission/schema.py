@@ -32,7 +32,9 @@ def _object(properties: dict[str, Any], required: tuple[str, ...] = ()) -> dict[
 
 
 VEHICLE = _object({
-    "mass_kg": _positive(50.0),
+    "mass_kg": _positive(50.0),               # vehicle with gripper and battery
+    "payload_kg": _number(0.0, 50.0),         # carried on top of mass_kg; the planner flies the sum
+    "hover_endurance_s": _positive(7200.0),   # hover time on a full pack at the whole mass
     "max_speed_m_s": _positive(20.0),
     "max_accel_m_s2": _positive(30.0),
     "max_body_rate_deg_s": _positive(720.0),
@@ -47,6 +49,7 @@ GRIPPER = _object({
     "height_m": _positive(1.0),
     "max_diameter_m": _positive(1.0),
     "activation_force_n": _positive(200.0),
+    "holding_capacity_kg": _positive(100.0),
 })
 
 WEIGHTS = _object({

@@ -1,8 +1,9 @@
 # Default mission: perch under a tree branch, dwell, open by yawing, detach, land.
-# World frame ENU (x east, y north, z up), metres, origin at home. See README "Mission file".
+# World frame ENU (x east, y north, z up), metres, origin at home. See docs/mission-file.md.
 name: branch-perch
 vehicle:
-  mass_kg: 2.3              # quadrotor + SPARO (290 g) + battery, as in the paper
+  mass_kg: 2.3              # the vehicle ready to fly: quadrotor + SPARO (290 g) + battery, as in the paper
+  payload_kg: 0.0           # carried on top (a sensor...); planner, envelope and holding limit use the sum
   max_speed_m_s: 2.0
   max_accel_m_s2: 4.0
   max_body_rate_deg_s: 120

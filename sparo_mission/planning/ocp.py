@@ -111,7 +111,7 @@ class PerchingOcp:
         self.options = opt = options or OcpOptions()
         self.N = N = int(settings.nodes)
         self.max_obstacles = int(max_obstacles)
-        m = vehicle.mass_kg
+        m = vehicle.total_mass_kg          # vehicle + gripper + battery + payload, eq. (4)
         r_tip = gripper.tip_offset_m
         self.fun = model.make_functions(m, r_tip, opt.substeps, opt.normalize_quaternion, opt.integrator)
         step, tip_fn, thrust_fn = self.fun["step"], self.fun["tip"], self.fun["thrust"]

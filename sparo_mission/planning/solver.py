@@ -364,7 +364,7 @@ class Planner:
             self.prepare_warm_start()
             solver = self._warm_solver
         else:
-            X, U, T0 = initial_guess(x_init, p_goal, anchor, z_gate, T_min, T_max, self.N, self.vehicle.mass_kg,
+            X, U, T0 = initial_guess(x_init, p_goal, anchor, z_gate, T_min, T_max, self.N, self.vehicle.total_mass_kg,
                                      s.contact_speed_m_s, keepout)
             args["x0"] = self.ocp.pack(X, U, T0)
         try:

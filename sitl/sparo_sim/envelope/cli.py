@@ -70,7 +70,8 @@ def build_spec(args, mission_doc: dict | None) -> scenario.SweepSpec:
         if any(not 0.3 <= m <= 20.0 for m in masses):
             raise ValueError("--masses: each mass must be within 0.3-20 kg")
     elif mission_doc and (mission_doc.get("vehicle") or {}).get("mass_kg") is not None:
-        masses = (float(mission_doc["vehicle"]["mass_kg"]),)
+        vehicle = mission_doc["vehicle"]   # the flying mass: vehicle with gripper and battery + payload
+        masses = (float(vehicle["mass_kg"]) + float(vehicle.get("payload_kg", 0.0) or 0.0),)
     else:
         masses = scenario.PAPER_MASSES_KG
     if args.reps is not None and not 1 <= args.reps <= 1000:
