@@ -20,7 +20,9 @@ Keys of `as_dict()` (JSON-ready; None where unknown):
     battery_pct      float  battery remaining [%]
     mode, armed, in_air     autopilot mode name, bool, bool
     p_m              [x,y,z] ENU position [m]
-    outcome, reason, aborting   how the mission stands (types.Outcome)
+    outcome, reason, aborting   how the mission ended (types.Outcome) once the machine is in "done";
+                     before that outcome is "in progress" (the executor's provisional outcome
+                     is not shown: it reads "completed" from the start); reason only while aborting
     events           list of {"t": float, "event": str, ...fields}: the last few shown, newest last
     phases           list of the phase lines so far, in order
 """
@@ -34,6 +36,8 @@ from typing import Any
 MAX_EVENTS = 6
 RATE_WINDOW_S = 1.0            # the setpoint rate is measured over at least this long
 PROGRESS_STATES = ("approach", "perch")     # states that track the planned trajectory
+ENDED_STATE = "done"                        # the machine's final state: only then is the outcome known
+IN_PROGRESS = "in progress"
 
 SNAPSHOT_KEYS = (
     "mission", "state", "phase", "target", "t_s", "time_in_phase_s", "progress", "setpoint_rate_hz",
@@ -124,5 +128,6 @@ class StatusBoard:
             link_age_s=round(max(0.0, now_s - stamp), 3) if stamp > 0.0 else None,
             battery_pct=_finite(vehicle.battery_pct), mode=vehicle.mode, armed=vehicle.armed,
             in_air=vehicle.in_air, p_m=tuple(round(x, 3) for x in vehicle.p_m),
-            outcome=data.outcome, reason=data.reason, aborting=data.aborting,
+            outcome=data.outcome if state == ENDED_STATE else IN_PROGRESS,
+            reason=data.reason if state == ENDED_STATE or data.aborting else "", aborting=data.aborting,
             events=tuple(self.events), phases=tuple(self.phases))

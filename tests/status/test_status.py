@@ -107,7 +107,10 @@ def test_snapshot_progress_along_the_trajectory_and_unknowns_as_none():
     assert snap["phase"] is None and snap["time_in_phase_s"] is None and snap["setpoint_rate_hz"] is None
     assert _snapshot(StatusBoard(), 100.0, 420, data=data, state="dwell")["progress"] is None
     assert _snapshot(StatusBoard(), 100.0, 420, stamp_s=0.0)["link_age_s"] is None     # no telemetry yet
-    assert snap["outcome"] == "completed" and type(snap["outcome"]) is str
+    # the outcome is shown when the mission has ended; before, it is "in progress" (not "completed")
+    assert snap["outcome"] == "in progress" and snap["reason"] == ""
+    ended = _snapshot(StatusBoard(), 100.0, 420, data=data, state="done")
+    assert ended["outcome"] == "completed" and type(ended["outcome"]) is str
 
 
 async def test_the_view_draws_the_executors_snapshot(tmp_path):
@@ -126,3 +129,6 @@ async def test_the_view_draws_the_executors_snapshot(tmp_path):
     assert dwell and dwell[-1]["target"] == "branch-1" and dwell[-1]["phase"] == "dwell"
     assert "perch_confirmed" in [e["event"] for e in dwell[-1]["events"]]
     assert "dwell" in format_status(dwell[-1])
+    # during the dwell the mission has not ended: no "outcome completed" yet
+    assert all(x["outcome"] == "in progress" for x in statuses if x["state"] != "done")
+    assert "outcome in progress" in format_status(dwell[-1]) and "completed" not in format_status(dwell[-1])
