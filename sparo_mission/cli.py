@@ -129,7 +129,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     approach = contact_approach(result.trajectory, target) if result.ok else None
     if approach is not None:   # the tip at the target's surface (the envelope's "at contact")
         summary["contact_angle_deg"] = round(math.degrees(approach.angle_rad), 2)
-        summary["contact_speed_m_s"] = round(approach.speed_m_s, 4)
+        # the contact speed of docs/conventions.md (tip speed along the gripper axis), the figure the
+        # flight's contact event reports; |v_tip| is the envelope's coordinate, beside the angle
+        summary["contact_speed_m_s"] = round(approach.contact_speed_m_s, 4)
+        summary["contact_tip_speed_m_s"] = round(approach.speed_m_s, 4)
     if args.json:
         print(json.dumps(summary, indent=None if args.compact else 2))
     if not result.ok:

@@ -224,6 +224,19 @@ def point_body_to_world(p_m: Iterable[float], q: Quat, r_body_m: Iterable[float]
     return (px + rx, py + ry, pz + rz)
 
 
+def contact_speed_m_s(q: Quat, v_m_s: Iterable[float], w_body_rad_s: Iterable[float],
+                      r_tip_body_m: Iterable[float]) -> float:
+    """The contact speed (docs/conventions.md, "Contact speed"): the gripper tip's velocity
+    v_tip = v + R (w x r_tip) along the gripper axis b_z = R e_z (body up, the activation surface's
+    normal): v . b_z + (w x r_tip) . e_z. Positive: the tip moves up into a target above it. For a
+    tip on the axis (r_tip = (0, 0, h)) the rotation adds nothing: the speed is v . b_z."""
+    bz = quat_rotate(q, (0.0, 0.0, 1.0))
+    vx, vy, vz = v_m_s
+    wx, wy, _ = w_body_rad_s
+    rx, ry, _ = r_tip_body_m
+    return vx * bz[0] + vy * bz[1] + vz * bz[2] + (wx * ry - wy * rx)
+
+
 def quat_from_axis_angle(axis: Iterable[float], angle_rad: float) -> Quat:
     ax, ay, az = axis
     norm = math.sqrt(ax * ax + ay * ay + az * az)

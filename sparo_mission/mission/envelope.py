@@ -39,12 +39,16 @@ class EnvelopeError(ValueError):
 
 @dataclass(frozen=True)
 class ContactApproach:
-    """The planned approach at contact: tip velocity angle from the vertical in the plane across
-    the target [rad] and tip speed [m/s] (from the trajectory, see `contact_approach`)."""
+    """The planned approach at contact (from the trajectory, see `contact_approach`): the tip
+    velocity's angle from the vertical in the plane across the target [rad], its magnitude |v_tip|
+    [m/s] (the envelope's own coordinates: the sweep is parameterised by angle and tip speed), and
+    the contact speed of docs/conventions.md [m/s]: the tip's velocity along the gripper axis, the
+    figure the flight's contact event and summary.json report for the same moment."""
 
     angle_rad: float
     speed_m_s: float
     t_s: float
+    contact_speed_m_s: float = float("nan")
 
 
 def default_envelope_path() -> Path:
@@ -234,8 +238,14 @@ def contact_approach(trajectory, target: Target, surface_margin_m: float = 0.015
     axis = np.array([math.cos(target.axis_rad), math.sin(target.axis_rad), 0.0])
     v_cross = v - float(v @ axis) * axis
     horizontal = math.hypot(v_cross[0], v_cross[1])
+    from sparo_mission.frames import contact_speed_m_s, quat_to_matrix
+
+    q_k = tuple(float(x) for x in trajectory.q[k])
+    r_tip_body = np.asarray(quat_to_matrix(q_k)).T @ (tip[k] - np.asarray(trajectory.p[k], dtype=float))
+    along_axis = contact_speed_m_s(q_k, tuple(float(x) for x in trajectory.v[k]),
+                                   tuple(float(x) for x in trajectory.w[k]), tuple(r_tip_body))
     return ContactApproach(angle_rad=math.atan2(horizontal, float(v_cross[2])),
-                           speed_m_s=float(np.linalg.norm(v)), t_s=float(t[k]))
+                           speed_m_s=float(np.linalg.norm(v)), t_s=float(t[k]), contact_speed_m_s=along_axis)
 
 
 def resolve_contact_angle(mission: Mission, env: dict) -> float | None:

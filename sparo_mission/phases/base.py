@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Protocol
 
 from sparo_mission.frames import (  # noqa: F401  (re-exported for the phases)
-    YawUnwrapper, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
+    YawUnwrapper, contact_speed_m_s, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
 )
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import (

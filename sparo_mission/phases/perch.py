@@ -40,8 +40,8 @@ import math
 
 from sparo_mission.types import RateThrustTarget, Setpoint, Trigger, Vec3
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, Source, hold_position, hover_thrust_n, level_quat, level_thrust, norm, now_s,
-    returns, sub, ticks, tip_m, wrap_pi,
+    PhaseContext, PhaseResult, Source, contact_speed_m_s, hold_position, hover_thrust_n, level_quat,
+    level_thrust, norm, now_s, returns, sub, ticks, tip_m, wrap_pi,
 )
 from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
 
@@ -107,8 +107,11 @@ class StopDetector:
         self.samples.clear()
 
 
-def _record(st, err: Vec3, t_traj_s: float) -> dict:
-    return {"speed_m_s": norm(st.v_m_s), "v_m_s": list(st.v_m_s), "tip_error_m": list(err),
+def _record(ctx: PhaseContext, st, err: Vec3, t_traj_s: float) -> dict:
+    """One sample of the approach; `speed_m_s` is the contact speed of docs/conventions.md (the
+    tip's velocity along the gripper axis), the same quantity the plan reports."""
+    speed = contact_speed_m_s(st.q, st.v_m_s, st.w_rad_s, ctx.mission.gripper.tip_offset_m)
+    return {"speed_m_s": speed, "v_m_s": list(st.v_m_s), "tip_error_m": list(err),
             "tip_error_norm_m": norm(err), "t_traj_s": t_traj_s}
 
 
@@ -124,9 +127,10 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     yaw_final = wrap_pi(traj.sample(traj.duration_s).yaw_rad)
 
     touch = surface = None        # first sample near the anchor / on the target's surface (report)
+    impact = None                 # the last sample near the target still moving into it: the impact
     ascent_since = None           # final ascent started (monotonic s)
     stop = StopDetector(CONTACT_STOP_S)
-    lean = LeanBeyondPlan(target, m.vehicle.mass_kg)   # the wind's share, for the terminal guidance
+    lean = LeanBeyondPlan(target, m.vehicle.total_mass_kg)   # the wind's share, for the terminal guidance
     guidance = None
     async for _ in ticks():
         st = ctx.state
@@ -136,9 +140,13 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         t_traj = now - data.traj_started_s
         near = norm(err) < r + CONTACT_NEAR_M
         if near and touch is None:
-            touch = _record(st, err, t_traj)
+            touch = _record(ctx, st, err, t_traj)
         if surface is None and norm(err) < r + SURFACE_M:
-            surface = _record(st, err, t_traj)
+            surface = _record(ctx, st, err, t_traj)
+        if near:
+            moving_in = _record(ctx, st, err, t_traj)
+            if moving_in["speed_m_s"] >= CONTACT_STOP_M_S:
+                impact = moving_in
 
         fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > FRESH_S)
         if fresh and ascent_since is None and t_traj < traj.duration_s:
@@ -185,7 +193,15 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     ctx.stream(level_thrust(ascent_thrust, ascent_thrust, 0.0, yaw_final))
     data.attached = True
     data.claws_open = False          # closed on impact (Fig. 4): open again only after an unwind
-    data.contact = {**_record(st, err, t_traj), "mean_v_up_m_s": mean_v_up,
+    # The contact is declared when the climb has stopped (the tip is nearly still by then); the
+    # contact speed it reports is the impact's (docs/conventions.md): the tip's speed along the
+    # gripper axis in the last sample before the stop, near the target and still moving into it -
+    # the speed it reached the target's surface with, as the plan's contact_speed_m_s.
+    detected = _record(ctx, st, err, t_traj)
+    hit = impact or detected
+    data.contact = {**detected, "speed_m_s": hit["speed_m_s"], "speed_t_traj_s": hit["t_traj_s"],
+                    "impact_tip_error_m": hit["tip_error_m"],
+                    "speed_at_detection_m_s": detected["speed_m_s"], "mean_v_up_m_s": mean_v_up,
                     "guidance_a_c_m_s2": round(guidance.last_a_c_m_s2, 3) if guidance else None,
                     "final_ascent": ascent_since is not None, "touch": touch, "surface": surface,
                     "T_s": traj.duration_s}

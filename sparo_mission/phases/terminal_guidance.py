@@ -122,7 +122,7 @@ class TerminalGuidance:
         self._after_q = level_quat(yaw_final_rad)
         self._after_thrust_n = after_thrust_n
         self._n = across_unit(ctx.target)
-        self._mass_kg = ctx.mission.vehicle.mass_kg
+        self._mass_kg = ctx.mission.vehicle.total_mass_kg
         self._tilt_limit_rad = ctx.mission.vehicle.max_tilt_rad - TILT_MARGIN_RAD
         self.wind_m_s2 = wind_m_s2
         self._fresh_s = fresh_s

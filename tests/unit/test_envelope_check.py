@@ -120,6 +120,25 @@ def test_contact_approach_is_the_tip_velocity_at_the_surface_across_the_target()
     assert math.degrees(ap.angle_rad) == pytest.approx(30.0, abs=0.01)
     assert ap.speed_m_s == pytest.approx(0.3, abs=1e-6)
     assert ap.t_s == pytest.approx(1.5 - 0.025 / 0.3, abs=0.011)   # tip within radius + 1.5 cm
+    # the contact speed (docs/conventions.md): along the gripper axis, here the level vehicle's up
+    assert ap.contact_speed_m_s == pytest.approx(0.3 * math.cos(math.radians(30.0)), abs=1e-6)
+
+
+def test_contact_speed_is_along_the_gripper_axis_of_a_tilted_vehicle():
+    from sparo_mission.frames import contact_speed_m_s, quat_from_axis_angle
+
+    q = quat_from_axis_angle((0.0, 1.0, 0.0), math.radians(20.0))     # pitched 20 deg about north... y
+    # moving straight up at 0.5 m/s: along the tilted axis 0.5 cos 20 deg
+    assert contact_speed_m_s(q, (0.0, 0.0, 0.5), (0.0, 0.0, 0.0), (0.0, 0.0, 0.18)) == \
+        pytest.approx(0.5 * math.cos(math.radians(20.0)))
+    # body rates swing an on-axis tip sideways only: nothing along the axis
+    assert contact_speed_m_s(q, (0.0, 0.0, 0.5), (1.0, 2.0, 0.5), (0.0, 0.0, 0.18)) == \
+        pytest.approx(0.5 * math.cos(math.radians(20.0)))
+    # a tip off the axis (5 cm forward) pitching up at 1 rad/s moves down along the axis 5 cm/s
+    assert contact_speed_m_s((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.05, 0.0, 0.18)) == \
+        pytest.approx(-0.05)
+    # moving down is negative
+    assert contact_speed_m_s((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, -0.086), (0.0, 0.0, 0.0), (0.0, 0.0, 0.18)) < 0
 
 
 def test_max_contact_angle_setting_in_the_mission_file(tmp_path, env_file):
