@@ -2,7 +2,8 @@
 no pyplot: safe from any thread or process, Agg rendering).
 
 Panels: reference (setpoints, dashed) against measured (telemetry, solid) position x/y/z,
-velocity, body rates and commanded thrust, over coloured phase bands; the x-z path with the
+velocity, body rates and commanded thrust, over coloured phase bands; the path in the vertical
+plane of the approach (along-track s against z, as plan.png) with the
 anchor(s) and the approach cone (eq. 15: z = z_anch - tan(alpha) rho); yaw and yaw rate during
 yaw_open/unwind with the opening time t_o marked (Fig. 12); the phase timeline with the events.
 Every plotted line carries a `gid` ("ref_p_x", "meas_v_z", "yaw_meas" ...) so tests can check that
@@ -110,41 +111,66 @@ def _tip_path(p: np.ndarray, q: np.ndarray, tip_offset_m) -> np.ndarray:
     return np.array([frames.point_body_to_world(pi, tuple(qi), tip_offset_m) for pi, qi in zip(p, q)]).reshape(-1, 3)
 
 
+def _along_track(data: FlightData, anchor_list: list[Anchor]):
+    """The horizontal axis of the path panel, as plan.png draws it: s = distance along the
+    horizontal direction from where the flight started to the first anchor, 0 at that anchor (a
+    north approach is not a vertical line in x). Falls back to east (x) with no anchor or none
+    away from the start. Returns (s_of(points (N, >=2)) -> (N,), axis label)."""
+    sp, tm = data.setpoints, data.telemetry
+    first = None
+    for series in (sp, tm):
+        if series.has("p"):
+            ok = np.isfinite(series.p).all(axis=1)
+            if ok.any():
+                first = series.p[ok][0]
+                break
+    origin = np.asarray(anchor_list[0].p_m[:2], float) if anchor_list else np.zeros(2)
+    d = origin - first[:2] if first is not None and anchor_list else np.zeros(2)
+    if np.linalg.norm(d) < 1e-6:
+        return (lambda p: np.atleast_2d(p)[:, 0]), "x [m]"
+    e = d / np.linalg.norm(d)
+    heading = math.degrees(math.atan2(e[1], e[0]))
+    return ((lambda p: (np.atleast_2d(p)[:, :2] - origin) @ e),
+            f"s along start -> {anchor_list[0].name} ({heading:.0f} deg ENU), 0 at the anchor [m]")
+
+
 def _xz_panel(ax, data: FlightData, anchor_list: list[Anchor], cone_deg: float | None, cone_src: str,
               tip_offset_m: tuple[float, float, float] | None) -> None:
     sp, tm = data.setpoints, data.telemetry
+    s_of, s_label = _along_track(data, anchor_list)
     drawn = False
     if sp.has("p"):
-        ax.plot(sp.p[:, 0], sp.p[:, 2], "--", color="k", lw=1.2, label="reference", gid="ref_xz")
+        ax.plot(s_of(sp.p), sp.p[:, 2], "--", color="k", lw=1.2, label="reference", gid="ref_xz")
         drawn = True
     if tm.has("p"):
-        ax.plot(tm.p[:, 0], tm.p[:, 2], "-", color="tab:blue", lw=1.0, label="measured", gid="meas_xz")
+        ax.plot(s_of(tm.p), tm.p[:, 2], "-", color="tab:blue", lw=1.0, label="measured", gid="meas_xz")
         drawn = True
         if tip_offset_m is not None and tm.has("q"):
             ok = np.isfinite(tm.q).all(axis=1) & np.isfinite(tm.p).all(axis=1)
             if ok.any():
                 tip = _tip_path(tm.p[ok], tm.q[ok], tip_offset_m)
-                ax.plot(tip[:, 0], tip[:, 2], ":", color="tab:orange", lw=1.0, label="gripper tip",
+                ax.plot(s_of(tip), tip[:, 2], ":", color="tab:orange", lw=1.0, label="gripper tip",
                         gid="meas_tip_xz")
     for k, c in enumerate(data.events_named("contact")):
         near = _sample_at(tm, c["t"], tip_offset_m)
         if near is not None:
-            ax.plot([near[0]], [near[2]], "x", color="tab:red", ms=8, mew=2,
+            ax.plot(s_of(np.asarray(near)), [near[2]], "x", color="tab:red", ms=8, mew=2,
                     label="contact (tip)" if k == 0 else None, gid="contact_xz")
     for k, anc in enumerate(anchor_list):
-        ax.plot([anc.p_m[0]], [anc.p_m[2]], "o", color="tab:green", ms=8, label="anchor" if k == 0 else None,
+        s_anc = float(s_of(np.asarray(anc.p_m))[0])
+        ax.plot([s_anc], [anc.p_m[2]], "o", color="tab:green", ms=8, label="anchor" if k == 0 else None,
                 gid=f"anchor_{k}")
-        ax.annotate(anc.name, (anc.p_m[0], anc.p_m[2]), textcoords="offset points", xytext=(6, 6), fontsize=7)
+        ax.annotate(anc.name, (s_anc, anc.p_m[2]), textcoords="offset points", xytext=(6, 6), fontsize=7)
         if cone_deg is not None and 0.0 < cone_deg < 90.0:
             rho = np.linspace(-1.0, 1.0, 3)
             zc = anc.p_m[2] - math.tan(math.radians(cone_deg)) * np.abs(rho)
-            ax.plot(anc.p_m[0] + rho, zc, "-", color="tab:green", alpha=0.5, lw=1.0,
+            ax.plot(s_anc + rho, zc, "-", color="tab:green", alpha=0.5, lw=1.0,
                     label=f"cone alpha={cone_deg:.0f} deg ({cone_src})" if k == 0 else None, gid=f"cone_{k}")
     if not drawn and not anchor_list:
         _empty(ax, "no positions in this log")
-    ax.set_xlabel("x [m]")
+    ax.set_xlabel(s_label)
     ax.set_ylabel("z [m]")
-    ax.set_title("x-z path, anchor and approach cone", fontsize=9)
+    ax.set_title("path in the vertical plane of the approach, anchor and cone", fontsize=9)
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     if drawn or anchor_list:

@@ -59,9 +59,13 @@ def test_xz_path_anchor_and_cone(synthetic_log, synthetic_lines):
     raw = read_raw(synthetic_log)
     tm = _kind(raw, "telemetry")
     lines = synthetic_lines
-    np.testing.assert_array_equal(lines["meas_xz"].get_xdata(), _vec(tm, "p", 0))
+    # the horizontal axis is along the approach (start -> anchor, 0 at the anchor), as in plan.png
+    e = np.array(ANCHOR_M[:2]) / np.linalg.norm(ANCHOR_M[:2])        # the flight starts at home (0, 0)
+    s = (np.stack([_vec(tm, "p", 0), _vec(tm, "p", 1)], axis=1) - np.array(ANCHOR_M[:2])) @ e
+    np.testing.assert_allclose(lines["meas_xz"].get_xdata(), s)
     np.testing.assert_array_equal(lines["meas_xz"].get_ydata(), _vec(tm, "p", 2))
-    assert list(lines["anchor_0"].get_xdata()) == [ANCHOR_M[0]] and list(lines["anchor_0"].get_ydata()) == [ANCHOR_M[2]]
+    assert lines["anchor_0"].get_xdata()[0] == pytest.approx(0.0) and list(lines["anchor_0"].get_ydata()) == [ANCHOR_M[2]]
+    assert np.nanmin(lines["meas_xz"].get_xdata()) == pytest.approx(-math.hypot(*ANCHOR_M[:2]), abs=0.05)
     cx, cz = lines["cone_0"].get_xdata(), lines["cone_0"].get_ydata()
     slope = (cz[1] - cz[0]) / (cx[1] - cx[0])                       # rises towards the anchor at tan(60 deg)
     assert slope == pytest.approx(math.tan(math.radians(60.0)))
@@ -167,3 +171,19 @@ def test_setpoint_periods_from_the_log_when_it_has_no_stream_stats(tmp_path):
     k = key_numbers(load_log(log))
     assert k["setpoint_period_p50_ms"] == pytest.approx(10.0) and k["setpoint_period_p99_ms"] == pytest.approx(10.0)
     assert k["setpoints_sent"] == 101
+
+
+def test_a_north_approach_is_drawn_along_the_track_not_as_a_vertical_line():
+    """The path panel's axis follows the approach: a flight due north spans its 3 m horizontally."""
+    from types import SimpleNamespace
+
+    from sparo_mission.report.analysis import Anchor
+    from sparo_mission.report.figure import _along_track
+
+    p = np.array([[0.0, y, 1.5 + 0.3 * y] for y in np.linspace(0.0, 3.0, 31)])
+    series = SimpleNamespace(p=p, has=lambda key: key == "p")
+    s_of, label = _along_track(SimpleNamespace(setpoints=series, telemetry=series),
+                               [Anchor("north-branch", (0.0, 3.0, 2.4))])
+    s = s_of(p)
+    assert s[0] == pytest.approx(-3.0) and s[-1] == pytest.approx(0.0)     # x alone would be 0 throughout
+    assert "north-branch" in label and "(90 deg ENU)" in label
