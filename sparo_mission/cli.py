@@ -167,6 +167,12 @@ def _flight_mission(args: argparse.Namespace) -> Mission:
 def cmd_run(args: argparse.Namespace) -> int:
     mission = _flight_mission(args)
     from sparo_mission import flight
+    from sparo_mission.vehicle.serial_device import serial_device_problem
+
+    problem = serial_device_problem(args.connect)   # before a log directory: no flight, no report
+    if problem:
+        _error(problem)
+        return ExitCode.VEHICLE_UNUSABLE
 
     return asyncio.run(flight.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
                                           configure_parameters=args.configure_params))

@@ -158,6 +158,13 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
             await loop.run_in_executor(None, planner.close)
         log.close()
         view.stop()
+    # A flight that never connected has nothing to report (flight.jsonl and summary.json say why).
+    # The link's autopilot sysid stays 0 until a heartbeat was heard (and is kept after a link
+    # loss); ports without it (the tests' fake vehicle) count as connected.
+    if getattr(port, "target_sysid", None) == 0:
+        if echo:
+            echo(f"no flight report: never connected to the vehicle (why: {log_dir / 'flight.jsonl'})")
+        return code
     # the report: in a thread (matplotlib takes seconds); a failure is a warning, never the exit code
     try:
         png, page = await loop.run_in_executor(None, _make_report, log_dir, mission)
