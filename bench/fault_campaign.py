@@ -793,7 +793,7 @@ def markdown(meta: dict, cells: list[dict], vehicle: str) -> str:
                    + (f"; autopilot: {' / '.join(u['statustexts'][-6:])}" if u.get("statustexts") else ""))
     bad_exit = [(c, x) for c in cells for x in c["bad_exits"]]
     out += ["", "## Application exits", "",
-            "Runs whose `sparo-mission` process did not end with an exit code of `conventions.md` (other than "
+            "Runs whose `sparo-mission` process did not end with an exit code of `docs/conventions.md` (other than "
             "the SIGKILL fault's own): -6 is SIGABRT, -9 a process killed by the campaign "
             f"{EXIT_WAIT_S:.0f} s after its result line because it had not exited.", ""]
     out += ["None."] if not bad_exit else [f"- **{c['fault']} @ {c['phase']}** (seed {x['seed']}): exit {x['exit_code']}"

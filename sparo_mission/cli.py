@@ -1,6 +1,6 @@
 """`sparo-mission` command line: the composition root (mission file -> plan -> execute -> vehicle).
 
-Every error is one line on stderr, no traceback; exit codes follow conventions.md
+Every error is one line on stderr, no traceback; exit codes follow docs/conventions.md
 (0 ok, 2 invalid input, 3 vehicle unusable before takeoff, 4 aborted, 5 failed in flight).
 Heavy imports (CasADi, MAVSDK, and even the mission loader with its schema) happen inside the
 commands that need them: `sparo-mission abort` must start in a fraction of a second on a busy
@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan the perching trajectory to one target")
     p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
-    p.add_argument("--out", metavar="CSV", help="write the 100 Hz trajectory (conventions.md columns)")
+    p.add_argument("--out", metavar="CSV", help="write the 100 Hz trajectory (docs/conventions.md columns)")
     p.add_argument("--json", action="store_true", help="print the summary object on stdout")
     p.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--plot", metavar="PNG", help="draw the x-z view and the limits")

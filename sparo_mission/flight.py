@@ -68,7 +68,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                       on_executor: Callable[[Any], None] | None = None) -> ExitCode:
     """Fly `mission` over the vehicle at `connect_url`; writes flight.jsonl, summary.json,
     flight.tlog (own link only) and report.png/.html to `log_dir`. Returns the exit code of
-    conventions.md. Phases and events are shown by the live status view (stdout by default, else
+    docs/conventions.md. Phases and events are shown by the live status view (stdout by default, else
     through `echo`). `configure_parameters`: set the vehicle's required parameters instead of
     failing preflight on a mismatch (dry runs; `run --configure-params`). `on_executor` (tests)
     gets the Executor before it runs."""

@@ -1,6 +1,6 @@
 """The only frame conversions of the application: world ENU <-> NED, body FLU <-> FRD, yaw, quaternions.
 
-Application frames (conventions.md): world ENU (x east, y north, z up), body FLU (x forward,
+Application frames (docs/conventions.md): world ENU (x east, y north, z up), body FLU (x forward,
 y left, z up). MAVLink / ArduPilot / MAVSDK frames: world NED (x north, y east, z down), body FRD
 (x forward, y right, z down).
 

@@ -2,7 +2,7 @@
 
 Pure numpy (no CasADi): the executor imports this module to stream a planned trajectory.
 
-Frames (see ../shared/docs/conventions.md): world ENU, body FLU.
+Frames (see docs/conventions.md): world ENU, body FLU.
   t         [s]       sample times, 0 ... T (every 10 ms; the last step may be shorter so that T is a row)
   p         [m]       body position, ENU                               (n, 3)
   q         [-]       rotation body(FLU) -> world(ENU), scalar first   (n, 4), unit norm

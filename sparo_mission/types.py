@@ -14,7 +14,7 @@ Quat = tuple[float, float, float, float]  # (w, x, y, z), body FLU -> world ENU
 
 
 class Outcome(enum.StrEnum):
-    """How a mission ended: the `outcome` of the flight log's result line (conventions.md).
+    """How a mission ended: the `outcome` of the flight log's result line (docs/conventions.md).
     MissionData.conclude decides it, MissionData.exit_code maps it to the exit code."""
 
     COMPLETED = "completed"
@@ -52,7 +52,7 @@ class Trigger(enum.StrEnum):
 
 
 class FlightPhase(enum.StrEnum):
-    """The `phase` names of the flight log's phase lines, fixed by conventions.md."""
+    """The `phase` names of the flight log's phase lines, fixed by docs/conventions.md."""
 
     PREFLIGHT = "preflight"
     TAKEOFF = "takeoff"
@@ -68,7 +68,7 @@ class FlightPhase(enum.StrEnum):
 
 
 class ExitCode(enum.IntEnum):
-    """Exit codes fixed by conventions.md."""
+    """Exit codes fixed by docs/conventions.md."""
 
     OK = 0
     INVALID_INPUT = 2

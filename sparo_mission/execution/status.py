@@ -9,7 +9,7 @@ Keys of `as_dict()` (JSON-ready; None where unknown):
 
     mission          str    mission name
     state            str    machine state, e.g. "release.yaw_open"
-    phase            str    the newest phase line of flight.jsonl (conventions.md), e.g. "yaw_open"
+    phase            str    the newest phase line of flight.jsonl (docs/conventions.md), e.g. "yaw_open"
     target           str    current target name
     t_s              float  mission time [s] (flight.jsonl `t`)
     time_in_phase_s  float  time since that phase line [s]

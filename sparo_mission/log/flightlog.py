@@ -1,4 +1,4 @@
-"""`flight.jsonl` writer (conventions.md, "Flight log").
+"""`flight.jsonl` writer (docs/conventions.md, "Flight log").
 
 One JSON object per line, each with `t` (seconds since mission start, monotonic) and `kind`
 ("phase", "setpoint", "telemetry", "event", "result").

@@ -1,6 +1,6 @@
 """JSON Schema of the mission file (draft 2020-12), checked with `jsonschema`.
 
-Keys carry their unit (`_m`, `_kg`, `_deg`, `_s`). The fixed keys of conventions.md are
+Keys carry their unit (`_m`, `_kg`, `_deg`, `_s`). The fixed keys of docs/conventions.md are
 `name`, `vehicle.mass_kg`, `start_m`, `targets[].{name, anchor_m, diameter_m}` and
 `obstacles[].{center_m, radius_m}`; everything else is ours and optional, with the paper's
 values as defaults (see config.py).

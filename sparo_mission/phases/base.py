@@ -76,7 +76,7 @@ class MissionData:
             self.reason = reason
 
     def exit_code(self) -> ExitCode:
-        """The exit code of conventions.md: preflight's own (2, 3), else from the outcome."""
+        """The exit code of docs/conventions.md: preflight's own (2, 3), else from the outcome."""
         if self.exit_hint is not None:
             return ExitCode(self.exit_hint)
         return {Outcome.COMPLETED: ExitCode.OK, Outcome.ABORTED: ExitCode.ABORTED}.get(

@@ -1,4 +1,4 @@
-"""Tolerant streaming reader of `flight.jsonl` (conventions.md, "Flight log").
+"""Tolerant streaming reader of `flight.jsonl` (docs/conventions.md, "Flight log").
 
 A log from a crashed or killed flight may end in half a line, contain a line cut by a full disk,
 or (from an older or newer writer) miss keys and carry new ones. The reader skips what it cannot

@@ -1,4 +1,4 @@
-"""Trajectory object and the CSV contract of conventions.md."""
+"""Trajectory object and the CSV contract of docs/conventions.md."""
 import math
 
 import numpy as np

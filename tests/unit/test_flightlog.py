@@ -1,4 +1,4 @@
-"""flight.jsonl format (conventions.md), flushing while the process runs, the result line."""
+"""flight.jsonl format (docs/conventions.md), flushing while the process runs, the result line."""
 from __future__ import annotations
 
 import json

@@ -1,7 +1,7 @@
 """MavsdkLink: the VehiclePort over MAVSDK 4 (the native ctypes binding) - connection, commands,
 mode changes and sending; telemetry, parameters and the checks live beside it in this package.
 
-Read ../shared/docs/mavsdk-ardupilot.md first. What this adapter does about its traps:
+MAVSDK 4 against ArduPilot has traps (docs/ardupilot-setup.md); what this adapter does about them:
 - MAVSDK's offboard plugin resends the last setpoint at 20 Hz forever, so a dead executor still
   looks alive. We never use it: every setpoint goes out exactly once through MavlinkDirect.
 - `arm_force()` disarms (a bug in 4.1.0): never called. `action.arm()` from AUTO/RTL/LAND first
