@@ -162,7 +162,7 @@ COMPACT = [("takeoff_s", "takeoff s"), ("yaw_open_s", "yaw-open s"), ("t_open_s"
 
 
 def compact_markdown(summary: dict) -> str:
-    """One row per mission and figure pair 'emulated / real' (the README's table)."""
+    """One row per mission and figure pair 'emulated / real' (the table in docs/arducopter-sitl.md)."""
     head = "| mission | completed | " + " | ".join(label for _, label in COMPACT) + " |"
     lines = [head, "|" + "---|" * (len(COMPACT) + 2)]
     for mission, per in summary.items():

@@ -1,7 +1,7 @@
 """Fixtures for the tests on a real ArduCopter SITL binary (ArduPilot's own flight code).
 
 The binary is `$ARDUCOPTER`, else the conventional place the build script puts it with
-`AP_DIR=~/.cache/ardupilot/ardupilot` (README, "ArduCopter SITL"). Without one every test here
+`sitl/build_arducopter_sitl.sh ~/.cache/ardupilot/ardupilot` (docs/arducopter-sitl.md). Without one every test here
 is skipped and says how to get it. These tests are marked `arducopter` and `slow`: CI's default
 run (`-m "not slow"`) never needs the binary; `pytest -m arducopter` runs them.
 """
@@ -30,5 +30,6 @@ def arducopter() -> Path:
     binary = find_arducopter()
     if binary is None:
         pytest.skip("no ArduCopter SITL binary: set ARDUCOPTER=/path/to/arducopter or build it to "
-                    "~/.cache/ardupilot/ardupilot/build/sitl/bin/arducopter (README: ArduCopter SITL)")
+                    "~/.cache/ardupilot/ardupilot/build/sitl/bin/arducopter "
+                    "(sitl/build_arducopter_sitl.sh ~/.cache/ardupilot/ardupilot; docs/arducopter-sitl.md)")
     return binary

@@ -256,7 +256,7 @@ def test_brake_stops_as_arducopter_4_8_does_with_our_jerk_limit(mission_path):
     assert 1.9 < v0 < 2.05
     assert distance_m == pytest.approx(1.66 * (v0 / 1.95) ** 2, rel=0.15), distance_m
     # the shaped velocity's exponential tail (1/k_v = accel / jerk = 0.75 s): below 0.05 m/s only
-    # after ~3 s here, 1.37 s on 4.8 (README: what still differs)
+    # after ~3 s here, 1.37 s on 4.8 (docs/arducopter-sitl.md: what still differs)
     assert stopped_s < 3.6, stopped_s
 
 
