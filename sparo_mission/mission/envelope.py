@@ -8,7 +8,8 @@ imports the simulator). The one measured for the default gripper ships with the 
 (`envelope_default.json`, with its provenance); `--envelope FILE` points to another one.
 
 What is checked (each a warning line `field.path: reason`, `--strict` makes them errors):
-- `vehicle.mass_kg` + `payload_kg` (the flying mass) against the masses the envelope was measured for (outside: the nearest is used);
+- `vehicle.mass_kg` + `payload_kg` (the flying mass) against the masses the envelope was measured
+  for (outside: the nearest is used);
 - `targets[i].diameter_m` (and `section`) against the diameters that perched from below for that
   mass (between two measured masses: both must perch, the more conservative wins);
 - with a plan only (`plan`): the tip's approach at contact - the angle from the vertical in the plane
