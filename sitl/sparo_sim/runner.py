@@ -120,6 +120,12 @@ class Simulator:
         self.steps = 0
         self.speedup, self.max_speed = 1.0, False   # the pace of run(); set_pace() changes it at run time
         self._pace_changed = False
+        # The pace's own account (truth channel `ping`), so a test can check the pacing on a busy
+        # machine: sim time advanced = speedup x (wall time - wall time dropped by re-anchoring -
+        # how far behind schedule it is now). slept: wall time spent waiting for the schedule.
+        self.pace_lost_s = 0.0
+        self.pace_lag_s = 0.0
+        self.pace_slept_s = 0.0
         self.motor_fractions = (0.0,) * len(self.physics.frame.motors)
 
     # ------------------------------------------------------------------ one tick
@@ -181,13 +187,18 @@ class Simulator:
                 period_s, max_speed = self.dt_s / self.speedup, self.max_speed
                 wall0, n = time.monotonic(), 0
             if max_speed:
+                self.pace_lag_s = 0.0
                 continue
             delay_s = wall0 + n * period_s - time.monotonic()
+            self.pace_lag_s = max(0.0, -delay_s)
             if delay_s > 0.0:
                 time.sleep(delay_s)
+                self.pace_slept_s += delay_s
             elif delay_s < -0.25:
                 # Far behind (machine overloaded, process stopped): re-anchor instead of bursting.
                 wall0 = time.monotonic() - n * period_s
+                self.pace_lost_s += -delay_s
+                self.pace_lag_s = 0.0
 
     def close(self) -> None:
         if self.link is not None:

@@ -4,7 +4,9 @@ Protocol: JSON over UDP on loopback, one request datagram -> one response datagr
 Request ``{"id": 7, "cmd": "state"}``; response ``{"id": 7, "ok": true, "result": {...}}`` or
 ``{"id": 7, "ok": false, "error": "..."}``. Commands:
 
-- ``ping`` -> ``{"time_s": ...}``
+- ``ping`` -> ``{"time_s": ..., "pace": {"speedup", "max_speed", "lost_s", "lag_s", "slept_s"}}``:
+  simulated time and the pace's own account (wall time dropped by re-anchoring when far behind,
+  how far behind schedule it is, wall time slept waiting for the schedule)
 - ``state`` -> the true state (see :meth:`sparo_sim.runner.Simulator.truth_state`): position and
   velocity in NED and ENU, attitude, armed, mode, land_complete, gripper (state, contact force,
   winding angle, attached target, events), battery, failsafes, recent STATUSTEXTs, faults
@@ -104,7 +106,11 @@ class TruthServer:
         rid, cmd = req.get("id"), req.get("cmd")
         try:
             if cmd == "ping":
-                result = {"time_s": self.sim.physics.time_s}
+                sim = self.sim
+                result = {"time_s": sim.physics.time_s,
+                          "pace": {"speedup": getattr(sim, "speedup", 1.0), "max_speed": getattr(sim, "max_speed", False),
+                                   "lost_s": getattr(sim, "pace_lost_s", 0.0), "lag_s": getattr(sim, "pace_lag_s", 0.0),
+                                   "slept_s": getattr(sim, "pace_slept_s", 0.0)}}
             elif cmd == "state":
                 result = self.sim.truth_state()
             elif cmd == "fault":

@@ -127,7 +127,9 @@ async def test_connect_streams_ready_and_preflight(flight):
     while time.monotonic() < t_end:
         stamps.add(link.state.stamp_s)
         await asyncio.sleep(0.005)
-    assert len(stamps) >= 30, f"only {len(stamps)} position updates in 1 s"
+    # (sampled every 5 ms by this loop: on a busy CPU it samples fewer; unrequested streams give none
+    # here and a few Hz on ArduCopter, so 10 still tells a requested stream from a missing one)
+    assert len(stamps) >= 10, f"only {len(stamps)} position updates in 1 s"
     assert link.state.link_ok and link.state.link_age_s < 0.2
 
     await link.wait_ready(30.0)
@@ -419,7 +421,9 @@ async def test_watchdog_holds_a_short_stall_and_brakes_a_long_one(flight):
     before = (await flight.truth())["link"]["packets_in"]
     await asyncio.sleep(2.0)
     after = (await flight.truth())["link"]["packets_in"]
-    assert after - before <= 10, f"{after - before} packets in 2 s with the stream dead"
+    # our heartbeats (4 Hz + MAVSDK's 1 Hz) are ~10 in 2 s, a window shifted by a busy CPU catches
+    # one more; a resend behind our back would be 20 a second (40 here)
+    assert after - before <= 15, f"{after - before} packets in 2 s with the stream dead"
 
     # 3) the loop freezes past the limit: the thread commands BRAKE while the loop is blocked
     streamer, watchdog = await _stream_with_watchdog(flight)

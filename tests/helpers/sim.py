@@ -118,3 +118,16 @@ def fly(sim: Simulator, seconds: float, each_0_1_s=None) -> None:
 
 def texts(sim) -> list[str]:
     return [t for _, _, t in sim.autopilot.statustexts]
+
+
+def paced_window(sim, seconds: float) -> tuple[float, float, float]:
+    """(sim time advanced, wall time, wall time the schedule was kept) over `seconds`: the wall time
+    less what the simulator's pace dropped (re-anchoring when far behind) and its lag behind
+    schedule, by its own account (truth `ping`). A busy CPU makes the simulator fall behind, which
+    its account shows; a broken pace does not add up."""
+    a, wa = sim.truth.ping(), time.monotonic()
+    time.sleep(seconds)
+    b, wb = sim.truth.ping(), time.monotonic()
+    wall = wb - wa
+    kept = wall - (b["pace"]["lost_s"] - a["pace"]["lost_s"]) - (b["pace"]["lag_s"] - a["pace"]["lag_s"])
+    return b["time_s"] - a["time_s"], wall, kept

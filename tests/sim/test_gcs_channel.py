@@ -11,7 +11,7 @@ from sparo_sim.faults import Faults, FaultSpecError
 from sparo_sim.runner import SimConfig, Simulator
 from sparo_sim.truth import SimProcess, free_udp_port
 
-from helpers.sim import MavClient, wait_truth
+from helpers.sim import MavClient, paced_window, wait_truth
 
 import pytest
 
@@ -82,12 +82,15 @@ def test_gusts_from_the_command_line_are_seeded():
 
 def test_pace_over_the_truth_channel(mission_path):
     with SimProcess(mission_path, ekf_ready_s=0.5) as sim:
-        t0, w0 = sim.truth.ping()["time_s"], time.monotonic()
         assert sim.truth.pace(max_speed=True)["max_speed"] is True
+        a = sim.truth.ping()
         time.sleep(0.5)
-        fast = (sim.truth.ping()["time_s"] - t0) / (time.monotonic() - w0)
-        assert fast > 3.0
+        b = sim.truth.ping()
+        # as fast as it can: it never waits for a schedule (at most the one wait under way, a step)
+        assert b["time_s"] > a["time_s"] and b["pace"]["max_speed"] is True
+        assert b["pace"]["slept_s"] - a["pace"]["slept_s"] < 0.01
         sim.truth.pace(speedup=1.0)
-        t1, w1 = sim.truth.ping()["time_s"], time.monotonic()
-        time.sleep(0.5)
-        assert 0.6 < (sim.truth.ping()["time_s"] - t1) / (time.monotonic() - w1) < 1.5
+        sim_s, wall_s, kept_s = paced_window(sim, 0.5)
+        # back to real time: 1 s a second wherever it kept the schedule, never faster
+        assert 0.0 < sim_s <= 1.05 * wall_s + 0.01
+        assert sim_s == pytest.approx(kept_s, rel=0.1, abs=0.05)

@@ -154,9 +154,15 @@ def test_the_report_plots_the_series_of_this_log(flown):
     assert np.isfinite(ref_x).any() and np.isnan(ref_x).any()
     thrust = np.array([r.get("thrust_n", np.nan) for r in sp], dtype=float)
     np.testing.assert_array_equal(lines["ref_thrust"].get_ydata(), thrust)
-    np.testing.assert_array_equal(lines["meas_xz"].get_xdata(), [r["p"][0] for r in tm])
+    # the path panel is along the approach (from where the flight started to the anchor, 0 there)
     anchor = load(default_mission_path()).targets[0].anchor_m
-    assert list(lines["anchor_0"].get_xdata()) == [anchor[0]] and list(lines["anchor_0"].get_ydata()) == [anchor[2]]
+    first = next(r["p"] for r in sp if r.get("p") is not None and all(np.isfinite(r["p"])))
+    e = np.array(anchor[:2]) - np.array(first[:2])
+    e /= np.linalg.norm(e)
+    s = (np.array([r["p"][:2] for r in tm], dtype=float) - np.array(anchor[:2])) @ e
+    np.testing.assert_allclose(lines["meas_xz"].get_xdata(), s)
+    np.testing.assert_array_equal(lines["meas_xz"].get_ydata(), [r["p"][2] for r in tm])
+    assert lines["anchor_0"].get_xdata()[0] == pytest.approx(0.0) and list(lines["anchor_0"].get_ydata()) == [anchor[2]]
     # t_o of the unwind phase line is what the yaw panel marks
     unwind = next(r for r in raw if r["kind"] == "phase" and r["phase"] == "unwind")
     yaw_start = next(r["t"] for r in raw if r["kind"] == "event" and r["event"] == "yaw_start")

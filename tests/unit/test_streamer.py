@@ -91,9 +91,10 @@ async def test_skip_not_burst_after_50ms_stall():
     assert streamer.skipped_ticks - skipped_before >= 4
     # the sampled time jumps over the missed ticks (the trajectory continues, no replay) ...
     assert ys[i + 1] - ys[i] >= 0.05 - 0.011
-    # ... and there is no burst of catch-up sends after it: at most one send per schedule tick
-    # (a bursting streamer sends the 5 missed ticks within a millisecond of the thaw)
-    assert sum(1 for t in times if t_thaw <= t < t_thaw + 0.025) <= 3
+    # ... and there is no burst of catch-up sends after it: a bursting streamer sends the 5 missed
+    # ticks within a millisecond of the thaw; ours sends the one due (and a late one may be followed
+    # by the next on time, ~1 ms apart on a busy CPU), never more
+    assert sum(1 for t in times if t_thaw <= t < t_thaw + 0.005) <= 2
     assert all(b - a > 0.0099 for a, b in zip(ys[i + 1:], ys[i + 2:]))
 
 
