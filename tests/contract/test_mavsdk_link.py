@@ -193,8 +193,11 @@ async def test_fly_north_yaw_brake_land(flight):
 
         truth0 = await flight.truth()
         streamer.set_source(north)
-        await asyncio.sleep(4.5)
-        truth1 = await flight.truth()
+        # until it has arrived (simulated time, not a wall-clock sleep: a busy CPU slows the simulator)
+        x_ned0 = truth0["pos_ned_m"][0]
+        truth1 = await flight.until_truth(
+            lambda s: abs(s["pos_ned_m"][0] - x_ned0 - 1.0) < 0.05 and abs(s["vel_ned_m_s"][0]) < 0.05, 20.0,
+            "arrived 1 m north")
         moved_ned = [b - a for a, b in zip(truth0["pos_ned_m"], truth1["pos_ned_m"])]
         assert moved_ned[0] == pytest.approx(1.0, abs=0.15), f"north (NED x) moved {moved_ned}"
         assert abs(moved_ned[1]) < 0.15 and abs(moved_ned[2]) < 0.15, moved_ned
@@ -205,7 +208,8 @@ async def test_fly_north_yaw_brake_land(flight):
         yaw_ned0 = truth1["yaw_rad"]
         hover = RateThrustTarget(w_rad_s=(0.0, 0.0, 0.5), thrust_n=LIMITS.hover_thrust_n)
         streamer.set_source(lambda t: hover)
-        await asyncio.sleep(2.0)
+        # about a radian of turn (2 s of simulated time at 0.5 rad/s), however slow the machine
+        await flight.until_truth(lambda s: abs(frames.wrap_pi(s["yaw_rad"] - yaw_ned0)) > 1.0, 20.0, "turned 1 rad")
         after_turn = flight.hover_here()
         streamer.set_source(lambda t: after_turn)
         truth2 = await flight.truth()
