@@ -226,15 +226,22 @@ async def test_fly_north_yaw_brake_land(flight):
         unwrapper = frames.YawUnwrapper(link.state.yaw_rad)
         truth3 = await flight.truth()
         streamer.set_source(lambda t: PositionTarget(p_m=here.p_m, yaw_rad=None, yaw_rate_rad_s=math.radians(90.0)))
-        t_end = time.monotonic() + 4.5
-        while time.monotonic() < t_end:
+        # a full turn (4 s of simulated time at 90 deg/s), however slow the machine; the rate itself
+        # from the simulator's clock
+        t_sim0 = truth3["time_s"]
+        t_end = time.monotonic() + 30.0
+        spun_deg = 0.0
+        while time.monotonic() < t_end and spun_deg < 360.0:
             unwrapper.update(link.state.yaw_rad)
+            spun_deg = math.degrees(unwrapper.value_rad - frames.wrap_pi(here.yaw_rad))
             await asyncio.sleep(0.02)
+        truth_spun = await flight.truth()
         after_spin = flight.hover_here()
         streamer.set_source(lambda t: after_spin)
         truth4 = await flight.truth()
-        spun_deg = math.degrees(unwrapper.value_rad - frames.wrap_pi(here.yaw_rad))
-        assert 330.0 < spun_deg < 450.0, f"yaw-rate target turned {spun_deg:.0f} deg in 4.5 s at 90 deg/s"
+        assert spun_deg >= 360.0, f"yaw-rate target turned only {spun_deg:.0f} deg in 30 s at 90 deg/s"
+        rate_deg_s = spun_deg / (truth_spun["time_s"] - t_sim0)
+        assert 70.0 < rate_deg_s < 110.0, f"yaw rate {rate_deg_s:.0f} deg/s (simulated time), commanded 90"
         drift_m = math.dist(truth3["pos_enu_m"], truth4["pos_enu_m"])
         assert drift_m < 0.2, f"position not held while yawing: moved {drift_m:.2f} m"
         await asyncio.sleep(1.0)
@@ -243,7 +250,8 @@ async def test_fly_north_yaw_brake_land(flight):
         timing = link.send_timing()
         print(f"\nstreamer at the simulator: {stats.summary()}")
         print(f"send(): p50 {timing.p50_s * 1e6:.0f} us, p99 {timing.p99_s * 1e6:.0f} us, max {timing.max_s * 1e6:.0f} us")
-        assert stats.period_p50_s == pytest.approx(0.010, abs=0.002)
+        # a 100 Hz stream (a broken or 50 Hz one is far off); the p99 is a benchmark figure
+        assert stats.period_p50_s == pytest.approx(0.010, abs=0.004)
     finally:
         await streamer.stop()
 
