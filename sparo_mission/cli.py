@@ -1,6 +1,6 @@
 """`sparo-mission` command line: the composition root (mission file -> plan -> execute -> vehicle).
 
-Every error is one line on stderr, no traceback; exit codes follow conventions.md
+Every error is one line on stderr, no traceback; exit codes follow docs/conventions.md
 (0 ok, 2 invalid input, 3 vehicle unusable before takeoff, 4 aborted, 5 failed in flight).
 Heavy imports (CasADi, MAVSDK, and even the mission loader with its schema) happen inside the
 commands that need them: `sparo-mission abort` must start in a fraction of a second on a busy
@@ -48,9 +48,15 @@ def _error(message: str) -> None:
 
 
 def _load_mission(path: str | None) -> Mission:
+    """The validated mission (None -> the packaged default); a valid mission that looks wrong (a far
+    target, a flight longer than the battery) is said on stderr, one warning line each."""
     from sparo_mission.mission import load
+    from sparo_mission.mission.plausibility import plausibility_warnings
 
-    return load(path)  # None -> packaged default
+    mission = load(path)
+    for line in plausibility_warnings(mission):
+        _error(f"warning: {line}")
+    return mission
 
 
 def _envelope(args: argparse.Namespace):
@@ -123,7 +129,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     approach = contact_approach(result.trajectory, target) if result.ok else None
     if approach is not None:   # the tip at the target's surface (the envelope's "at contact")
         summary["contact_angle_deg"] = round(math.degrees(approach.angle_rad), 2)
-        summary["contact_speed_m_s"] = round(approach.speed_m_s, 4)
+        # the contact speed of docs/conventions.md (tip speed along the gripper axis), the figure the
+        # flight's contact event reports; |v_tip| is the envelope's coordinate, beside the angle
+        summary["contact_speed_m_s"] = round(approach.contact_speed_m_s, 4)
+        summary["contact_tip_speed_m_s"] = round(approach.speed_m_s, 4)
     if args.json:
         print(json.dumps(summary, indent=None if args.compact else 2))
     if not result.ok:
@@ -158,6 +167,12 @@ def _flight_mission(args: argparse.Namespace) -> Mission:
 def cmd_run(args: argparse.Namespace) -> int:
     mission = _flight_mission(args)
     from sparo_mission import flight
+    from sparo_mission.vehicle.serial_device import serial_device_problem
+
+    problem = serial_device_problem(args.connect)   # before a log directory: no flight, no report
+    if problem:
+        _error(problem)
+        return ExitCode.VEHICLE_UNUSABLE
 
     return asyncio.run(flight.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
                                           configure_parameters=args.configure_params))
@@ -248,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan the perching trajectory to one target")
     p.add_argument("mission", nargs="?", help="mission YAML (default: the packaged branch mission)")
-    p.add_argument("--out", metavar="CSV", help="write the 100 Hz trajectory (conventions.md columns)")
+    p.add_argument("--out", metavar="CSV", help="write the 100 Hz trajectory (docs/conventions.md columns)")
     p.add_argument("--json", action="store_true", help="print the summary object on stdout")
     p.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--plot", metavar="PNG", help="draw the x-z view and the limits")

@@ -8,7 +8,8 @@ imports the simulator). The one measured for the default gripper ships with the 
 (`envelope_default.json`, with its provenance); `--envelope FILE` points to another one.
 
 What is checked (each a warning line `field.path: reason`, `--strict` makes them errors):
-- `vehicle.mass_kg` against the masses the envelope was measured for (outside: the nearest is used);
+- `vehicle.mass_kg` + `payload_kg` (the flying mass) against the masses the envelope was measured
+  for (outside: the nearest is used);
 - `targets[i].diameter_m` (and `section`) against the diameters that perched from below for that
   mass (between two measured masses: both must perch, the more conservative wins);
 - with a plan only (`plan`): the tip's approach at contact - the angle from the vertical in the plane
@@ -39,12 +40,16 @@ class EnvelopeError(ValueError):
 
 @dataclass(frozen=True)
 class ContactApproach:
-    """The planned approach at contact: tip velocity angle from the vertical in the plane across
-    the target [rad] and tip speed [m/s] (from the trajectory, see `contact_approach`)."""
+    """The planned approach at contact (from the trajectory, see `contact_approach`): the tip
+    velocity's angle from the vertical in the plane across the target [rad], its magnitude |v_tip|
+    [m/s] (the envelope's own coordinates: the sweep is parameterised by angle and tip speed), and
+    the contact speed of docs/conventions.md [m/s]: the tip's velocity along the gripper axis, the
+    figure the flight's contact event and summary.json report for the same moment."""
 
     angle_rad: float
     speed_m_s: float
     t_s: float
+    contact_speed_m_s: float = float("nan")
 
 
 def default_envelope_path() -> Path:
@@ -162,7 +167,7 @@ def _source(env: dict) -> str:
 def check(mission: Mission, env: dict, approaches: dict[int, ContactApproach] | None = None) -> list[str]:
     """Warning lines `field.path: reason` for everything outside the envelope (empty: all inside)."""
     out: list[str] = []
-    mass = mission.vehicle.mass_kg
+    mass = mission.vehicle.total_mass_kg   # what the claws catch and hold: payload included
     mass_noted = False
     for i, t in enumerate(mission.targets):
         section = getattr(t, "section", "round")
@@ -173,7 +178,8 @@ def check(mission: Mission, env: dict, approaches: dict[int, ContactApproach] | 
         keys, mass_off = _mass_keys(env, section, mass)
         if mass_off and not mass_noted:
             measured = sorted(float(k) for k in env["map"][section])
-            out.append(f"vehicle.mass_kg: {mass:g} kg is outside {_source(env)} "
+            what = "vehicle.mass_kg" + (" + payload_kg" if mission.vehicle.payload_kg else "")
+            out.append(f"{what}: {mass:g} kg is outside {_source(env)} "
                        f"({measured[0]:g}-{measured[-1]:g} kg) by {mass_off}; judged by the {float(keys[0]):g} kg map")
             mass_noted = True
         for k in keys:
@@ -233,8 +239,14 @@ def contact_approach(trajectory, target: Target, surface_margin_m: float = 0.015
     axis = np.array([math.cos(target.axis_rad), math.sin(target.axis_rad), 0.0])
     v_cross = v - float(v @ axis) * axis
     horizontal = math.hypot(v_cross[0], v_cross[1])
+    from sparo_mission.frames import contact_speed_m_s, quat_to_matrix
+
+    q_k = tuple(float(x) for x in trajectory.q[k])
+    r_tip_body = np.asarray(quat_to_matrix(q_k)).T @ (tip[k] - np.asarray(trajectory.p[k], dtype=float))
+    along_axis = contact_speed_m_s(q_k, tuple(float(x) for x in trajectory.v[k]),
+                                   tuple(float(x) for x in trajectory.w[k]), tuple(r_tip_body))
     return ContactApproach(angle_rad=math.atan2(horizontal, float(v_cross[2])),
-                           speed_m_s=float(np.linalg.norm(v)), t_s=float(t[k]))
+                           speed_m_s=float(np.linalg.norm(v)), t_s=float(t[k]), contact_speed_m_s=along_axis)
 
 
 def resolve_contact_angle(mission: Mission, env: dict) -> float | None:
@@ -242,7 +254,7 @@ def resolve_contact_angle(mission: Mission, env: dict) -> float | None:
     mission's targets at its mass [rad]; None when a target has none (the check names it)."""
     limits = []
     for t in mission.targets:
-        a = max_contact_angle_deg(env, t.diameter_m, mission.vehicle.mass_kg, getattr(t, "section", "round"))
+        a = max_contact_angle_deg(env, t.diameter_m, mission.vehicle.total_mass_kg, getattr(t, "section", "round"))
         if a is None:
             return None
         limits.append(a)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable, Protocol
 
 from sparo_mission.frames import (  # noqa: F401  (re-exported for the phases)
-    YawUnwrapper, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
+    YawUnwrapper, contact_speed_m_s, level_quat, point_body_to_world, quat_rotate as rotate, wrap_pi,
 )
 from sparo_mission.mission.config import Mission, Target
 from sparo_mission.types import (
@@ -76,7 +76,7 @@ class MissionData:
             self.reason = reason
 
     def exit_code(self) -> ExitCode:
-        """The exit code of conventions.md: preflight's own (2, 3), else from the outcome."""
+        """The exit code of docs/conventions.md: preflight's own (2, 3), else from the outcome."""
         if self.exit_hint is not None:
             return ExitCode(self.exit_hint)
         return {Outcome.COMPLETED: ExitCode.OK, Outcome.ABORTED: ExitCode.ABORTED}.get(
