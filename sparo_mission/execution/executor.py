@@ -582,7 +582,7 @@ class Executor:
     # --------------------------------------------------------------------------------- monitors
     def _post(self, key: str, episode: Any, trigger: Trigger, **kwargs: Any) -> None:
         """Post a monitor's trigger once per episode of what it watches (a link outage, a
-        watchdog fire, a machine state for the battery): a protection that fired once must fire
+        watchdog fire, an entry into the perched wait for the battery): a protection that fired once must fire
         again the next time, e.g. a second link loss in the perched wait."""
         if (key, episode) not in self._posted:
             self._posted.add((key, episode))
