@@ -151,6 +151,11 @@ async def ticks(period_s: float = TELEMETRY_PERIOD_S):
         await asyncio.sleep(max(0.0, t0 + k * period_s - now_s()))
 
 
+def fresh(st: VehicleState, max_age_s: float) -> bool:
+    """The link is up and the newest telemetry is at most `max_age_s` old (a port without ages: up)."""
+    return st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > max_age_s)
+
+
 def tip_m(ctx: PhaseContext, st: VehicleState | None = None) -> Vec3:
     """Gripper tip position p + R r_tip (eq. 10), ENU, from telemetry."""
     st = st or ctx.state

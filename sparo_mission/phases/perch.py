@@ -44,10 +44,10 @@ import math
 
 from sparo_mission.types import RateThrustTarget, Setpoint, Trigger, Vec3
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, Source, contact_speed_m_s, hold_position, hover_thrust_n, level_quat,
+    PhaseContext, PhaseResult, Source, contact_speed_m_s, fresh, hold_position, hover_thrust_n, level_quat,
     level_thrust, norm, now_s, returns, sub, ticks, tip_m, wrap_pi,
 )
-from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
+from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance, across_unit
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
 CAPTURE_M = 0.06                  # ... if the tip is this close to the target's axis sideways
@@ -65,8 +65,8 @@ FRESH_S = 0.1                     # telemetry older than this (5 samples at 50 H
 
 def _across(target, v: Vec3) -> float:
     """Horizontal component of `v` perpendicular to the target's axis (the claws close across it)."""
-    ax, ay = math.cos(target.axis_rad), math.sin(target.axis_rad)
-    return abs(-ay * v[0] + ax * v[1])
+    n = across_unit(target)
+    return abs(n[0] * v[0] + n[1] * v[1])
 
 
 def _at_final_ascent(target, tip: Vec3) -> bool:
@@ -152,19 +152,17 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             if moving_in["speed_m_s"] >= CONTACT_STOP_M_S:
                 impact = moving_in
 
-        fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > FRESH_S)
-        if fresh and ascent_since is None and t_traj < traj.duration_s:
+        up_to_date = fresh(st, FRESH_S)
+        if up_to_date and ascent_since is None and t_traj < traj.duration_s:
             planned = traj.sample(max(0.0, t_traj - LEAN_LAG_S))   # what a lagging attitude shows now
             lean.update(now, st.q, planned.q_wxyz, planned.thrust_n)
-        if fresh and ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
+        if up_to_date and ascent_since is None and (_at_final_ascent(target, tip) or t_traj >= traj.duration_s):
             if _across(target, err) <= CAPTURE_M:
                 ascent_since = now
+                ascent = final_ascent_source(traj, t_traj, yaw_final, ascent_thrust)
                 if m.perch.terminal_guidance:
-                    guidance = TerminalGuidance(ctx, traj, t_traj, yaw_final, ascent_thrust,
-                                                wind_m_s2=lean.value_m_s2, fresh_s=FRESH_S)
-                    ctx.stream(guidance)
-                else:
-                    ctx.stream(final_ascent_source(traj, t_traj, yaw_final, ascent_thrust))
+                    guidance = TerminalGuidance(ctx, ascent, wind_m_s2=lean.value_m_s2, fresh_s=FRESH_S)
+                ctx.stream(guidance if guidance is not None else ascent)
                 ctx.event("final_ascent", target=target.name, tip_error_m=list(err), v_m_s=list(st.v_m_s),
                           t_traj_s=t_traj, thrust_n=ascent_thrust, guidance=guidance is not None,
                           wind_m_s2=round(lean.value_m_s2, 3))
@@ -173,7 +171,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         # a climb is commanded: the position push after T itself ends in a stop.
         climbing = ascent_since is not None or (
             t_traj < traj.duration_s and traj.sample(t_traj).v_m_s[2] > 2 * CONTACT_STOP_M_S)
-        mean_v_up = stop.update(now, st.v_m_s[2]) if fresh and near and climbing else stop.reset()
+        mean_v_up = stop.update(now, st.v_m_s[2]) if up_to_date and near and climbing else stop.reset()
         if mean_v_up is not None and mean_v_up < CONTACT_STOP_M_S:
             break
 

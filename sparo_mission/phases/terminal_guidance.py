@@ -43,7 +43,7 @@ import math
 
 from sparo_mission.frames import quat_from_axis_angle, quat_multiply, quat_rotate, tilt_of_quat
 from sparo_mission.mission.config import Target
-from sparo_mission.phases.base import level_quat, tip_m
+from sparo_mission.phases.base import Source, fresh, tip_m
 from sparo_mission.types import RateThrustTarget, Setpoint, Vec3
 
 K_P = 1.0                             # [1/s^2]
@@ -111,16 +111,12 @@ class LeanBeyondPlan:
 
 
 class TerminalGuidance:
-    """A streamer source: the plan's final ascent (from trajectory time t_switch_s to T, then
-    level at yaw_final_rad with after_thrust_n), steered across the target onto its anchor."""
+    """A streamer source: `ascent` (the plan's final ascent, perch.final_ascent_source: attitude,
+    body rates and thrust), steered across the target onto its anchor."""
 
-    def __init__(self, ctx, traj, t_switch_s: float, yaw_final_rad: float, after_thrust_n: float,
-                 wind_m_s2: float = 0.0, fresh_s: float = 0.1):
+    def __init__(self, ctx, ascent: Source, wind_m_s2: float = 0.0, fresh_s: float = 0.1):
         self._ctx = ctx
-        self._traj = traj
-        self._t_switch_s = t_switch_s
-        self._after_q = level_quat(yaw_final_rad)
-        self._after_thrust_n = after_thrust_n
+        self._ascent = ascent
         self._n = across_unit(ctx.target)
         self._mass_kg = ctx.mission.vehicle.total_mass_kg
         self._tilt_limit_rad = ctx.mission.vehicle.max_tilt_rad - TILT_MARGIN_RAD
@@ -132,9 +128,8 @@ class TerminalGuidance:
     def lateral_command(self) -> float:
         """a_c from the newest telemetry; the wind's share alone on stale telemetry."""
         st = self._ctx.state
-        fresh = st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > self._fresh_s)
         a_c = self.wind_m_s2
-        if fresh:
+        if fresh(st, self._fresh_s):
             target = self._ctx.target
             anchor = target.anchor_m
             tip = tip_m(self._ctx, st)
@@ -147,12 +142,8 @@ class TerminalGuidance:
         return max(-A_MAX_M_S2, min(A_MAX_M_S2, a_c))
 
     def __call__(self, t_s: float) -> Setpoint:
-        t = self._t_switch_s + t_s
-        if t >= self._traj.duration_s:
-            q, w, thrust = self._after_q, (0.0, 0.0, 0.0), self._after_thrust_n
-        else:
-            s = self._traj.sample(t)
-            q, w, thrust = s.q_wxyz, s.w_rad_s, s.thrust_n
+        planned = self._ascent(t_s)
+        q, w, thrust = planned.q, planned.w_rad_s, planned.thrust_n
         a_c = self.lateral_command()
         for _ in range(4):                       # within the tilt limit: halve the correction
             q_new, thrust_new = tilted(q, thrust, self._mass_kg, a_c, self._n)

@@ -9,6 +9,7 @@ import pytest
 from helpers.fake_vehicle import FakePlanner, fast_mission
 
 from sparo_mission.frames import quat_rotate, tilt_of_quat
+from sparo_mission.phases.perch import final_ascent_source
 from sparo_mission.phases.terminal_guidance import (
     A_MAX_M_S2, K_D, K_P, LeanBeyondPlan, TerminalGuidance, across_unit, tilted,
 )
@@ -59,7 +60,7 @@ async def test_nothing_to_correct_is_the_plans_own_command():
     mission = fast_mission()
     traj = await _plan(mission)
     ctx = _Ctx(mission, _state_with_tip_at(mission, 0.0))
-    g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0)
+    g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0))
     sp = g(0.05)
     s = traj.sample(1.85)
     assert sp.q == pytest.approx(s.q_wxyz, abs=1e-9) and sp.thrust_n == pytest.approx(s.thrust_n)
@@ -73,7 +74,7 @@ async def test_a_tip_off_across_the_target_is_steered_back_within_the_limits():
     check = SetpointCheck.for_mission(mission)
     for offset_m, toward in ((0.04, -1.0), (-0.04, 1.0)):
         ctx = _Ctx(mission, _state_with_tip_at(mission, offset_m))
-        g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0)
+        g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0))
         sp = g(0.0)
         assert g.last_a_c_m_s2 == pytest.approx(-K_P * offset_m)            # 1.44 m/s^2 back
         lean_across = _dot(quat_rotate(sp.q, (0, 0, 1)), n)
@@ -81,12 +82,12 @@ async def test_a_tip_off_across_the_target_is_steered_back_within_the_limits():
         check.check(sp)
     # moving towards the anchor already: the damping takes some of the correction back
     ctx = _Ctx(mission, _state_with_tip_at(mission, 0.04, v_across_m_s=-0.1))
-    g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0)
+    g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0))
     g(0.0)
     assert g.last_a_c_m_s2 == pytest.approx(-K_P * 0.04 + K_D * 0.1)
     # far off: clamped, and never past the tilt limit
     ctx = _Ctx(mission, _state_with_tip_at(mission, 0.5))
-    g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0)
+    g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0))
     sp = g(0.0)
     assert abs(g.last_a_c_m_s2) <= A_MAX_M_S2 + 1e-9
     assert tilt_of_quat(sp.q) <= mission.vehicle.max_tilt_rad
@@ -102,7 +103,7 @@ async def test_the_feedback_fades_out_at_the_target_leaving_the_winds_share():
     got = []
     for below_m in (r + 0.03, r + 0.015, r):
         ctx = _Ctx(mission, _state_with_tip_at(mission, 0.03, v_across_m_s=0.2, below_m=below_m))
-        g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0, wind_m_s2=0.4)
+        g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0), wind_m_s2=0.4)
         g(0.0)
         got.append(g.last_a_c_m_s2)
     full = 0.4 - K_P * 0.03 - K_D * 0.2
@@ -113,7 +114,7 @@ async def test_stale_telemetry_keeps_only_the_winds_share():
     mission = fast_mission()
     traj = await _plan(mission)
     ctx = _Ctx(mission, _state_with_tip_at(mission, 0.05, link_age_s=0.5))
-    g = TerminalGuidance(ctx, traj, 1.8, 0.3, 25.0, wind_m_s2=0.7)
+    g = TerminalGuidance(ctx, final_ascent_source(traj, 1.8, 0.3, 25.0), wind_m_s2=0.7)
     g(0.0)
     assert g.last_a_c_m_s2 == pytest.approx(0.7)
 
