@@ -151,6 +151,12 @@ async def ticks(period_s: float = TELEMETRY_PERIOD_S):
         await asyncio.sleep(max(0.0, t0 + k * period_s - now_s()))
 
 
+def across_unit(target: Target) -> Vec3:
+    """Horizontal unit vector perpendicular to the target's axis (ENU): the direction the claws
+    close across."""
+    return (-math.sin(target.axis_rad), math.cos(target.axis_rad), 0.0)
+
+
 def fresh(st: VehicleState, max_age_s: float) -> bool:
     """The link is up and the newest telemetry is at most `max_age_s` old (a port without ages: up)."""
     return st.link_ok and not (math.isfinite(st.link_age_s) and st.link_age_s > max_age_s)

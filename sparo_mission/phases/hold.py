@@ -13,8 +13,8 @@ import math
 
 from sparo_mission.mission.config import Mission
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n, returns, ticks,
-    wait_for,
+    PhaseContext, PhaseResult, across_unit, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n,
+    returns, ticks, wait_for,
 )
 from sparo_mission.phases.land import land_and_wait
 from sparo_mission.types import Outcome, Trigger
@@ -36,8 +36,8 @@ def overhead(mission: Mission, p_m) -> str | None:
     x, y, z = p_m
     for t in mission.targets:
         ax, ay, az = t.anchor_m
-        ux, uy = math.cos(t.axis_rad), math.sin(t.axis_rad)
-        off_axis_m = abs((x - ax) * uy - (y - ay) * ux)       # horizontal distance to the axis line
+        n = across_unit(t)
+        off_axis_m = abs((x - ax) * n[0] + (y - ay) * n[1])   # horizontal distance to the axis line
         if az + t.diameter_m / 2 > z and off_axis_m < RTL_OVERHEAD_CLEARANCE_M + t.diameter_m / 2:
             return f"target {t.name!r} overhead ({off_axis_m:.2f} m from its axis)"
     for i, o in enumerate(mission.obstacles):

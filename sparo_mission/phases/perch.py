@@ -44,10 +44,10 @@ import math
 
 from sparo_mission.types import RateThrustTarget, Setpoint, Trigger, Vec3
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, Source, contact_speed_m_s, fresh, hold_position, hover_thrust_n, level_quat,
+    PhaseContext, PhaseResult, Source, across_unit, contact_speed_m_s, fresh, hold_position, hover_thrust_n, level_quat,
     level_thrust, norm, now_s, returns, sub, ticks, tip_m, wrap_pi,
 )
-from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance, across_unit
+from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
 CAPTURE_M = 0.06                  # ... if the tip is this close to the target's axis sideways

@@ -43,7 +43,7 @@ import math
 
 from sparo_mission.frames import quat_from_axis_angle, quat_multiply, quat_rotate, tilt_of_quat
 from sparo_mission.mission.config import Target
-from sparo_mission.phases.base import Source, fresh, tip_m
+from sparo_mission.phases.base import Source, across_unit, fresh, tip_m
 from sparo_mission.types import RateThrustTarget, Setpoint, Vec3
 
 K_P = 1.0                             # [1/s^2]
@@ -53,11 +53,6 @@ LEAN_TAU_S = 0.5                      # the wind estimate: low-pass of the lean 
 LEAN_LAG_S = 0.2                      # ... compared with the plan this long before (the attitude lag)
 TILT_MARGIN_RAD = math.radians(2.0)   # stay this far inside the vehicle's tilt limit
 FADE_M = 0.03                         # the feedback fades out over this last distance below the target
-
-
-def across_unit(target: Target) -> Vec3:
-    """Horizontal unit vector perpendicular to the target's axis (ENU)."""
-    return (-math.sin(target.axis_rad), math.cos(target.axis_rad), 0.0)
 
 
 def _dot(a: Vec3, b: Vec3) -> float:

@@ -9,9 +9,10 @@ import pytest
 from helpers.fake_vehicle import FakePlanner, fast_mission
 
 from sparo_mission.frames import quat_rotate, tilt_of_quat
+from sparo_mission.phases.base import across_unit
 from sparo_mission.phases.perch import final_ascent_source
 from sparo_mission.phases.terminal_guidance import (
-    A_MAX_M_S2, K_D, K_P, LeanBeyondPlan, TerminalGuidance, across_unit, tilted,
+    A_MAX_M_S2, K_D, K_P, LeanBeyondPlan, TerminalGuidance, tilted,
 )
 from sparo_mission.types import VehicleState
 from sparo_mission.vehicle.setpoint_check import SetpointCheck
