@@ -18,6 +18,7 @@ for the condition at start:
 | survey-2cm | `--target-offset`: every target a seeded 0-2 cm per axis (ENU, each sign) from its anchor | as given (the application flies to the surveyed anchor) |
 | payload-1kg | `vehicle.mass_kg` + 1 kg (3.3 kg): the physics takes its mass from the mission file | `vehicle.mass_kg` + 1 kg: the planner and the hover thrust know it |
 | all | wind of a seeded 1-3 m/s with gusts, the survey error and the payload together | mass + 1 kg |
+| miss-across | `--target-offset`: every target a seeded 4-8 cm across its axis (either side), the survey gone wrong: every attempt misses; what counts is that each miss ends safe | as given |
 
 The same seed per condition and index on both autopilots (same wind, same survey error).
 
@@ -59,19 +60,20 @@ sys.path.insert(0, str(ROOT / "bench"))
 from fault_campaign import (FaultDef, Run, _git_commit, _target_names, fly_one, read_records,  # noqa: E402
                             run_seed)
 
-CONDITIONS = ("still", "wind-1", "wind-2", "wind-3", "survey-2cm", "payload-1kg", "all")
+CONDITIONS = ("still", "wind-1", "wind-2", "wind-3", "survey-2cm", "payload-1kg", "all", "miss-across")
 VEHICLES = ("sim", "arducopter")
 GUST_FRACTION = 0.3          # gust σ per axis = 0.3 × the mean wind (issue 17)
 GUST_TAU_S = 2.0
 SURVEY_MAX_M = 0.02          # the survey error, up to this much per axis
 PAYLOAD_KG = 1.0
 ALL_WIND_M_S = (1.0, 3.0)    # "all": a seeded mean wind in this range
+MISS_ACROSS_M = (0.04, 0.08) # "miss-across": the target this far across its axis (the claws' capture is ~3 cm)
 NO_FAULT = FaultDef("none", "none", what="no fault: a field condition")
 INSTANCE_BASE = 14           # ArduCopter -I of the first slot: clear of the tests' (6-8) and the campaign's (4-5)
 
 
 # ============================================================================ the conditions
-def condition_setup(condition: str, seed: int) -> dict:
+def condition_setup(condition: str, seed: int, mission: Path | None = None) -> dict:
     """What the physics gets for a condition and seed: the wind, the survey error, the extra mass."""
     rng = random.Random(seed ^ 0x9E5C)
     setup = {"wind_mean_m_s": 0.0, "wind_from_deg": None, "gust_std_m_s": 0.0, "wind_ned_m_s": [0.0, 0.0, 0.0],
@@ -88,6 +90,11 @@ def condition_setup(condition: str, seed: int) -> dict:
         setup["target_offset_enu_m"] = [round(rng.uniform(-SURVEY_MAX_M, SURVEY_MAX_M), 4) for _ in range(3)]
     if condition in ("payload-1kg", "all"):
         setup["payload_kg"] = PAYLOAD_KG
+    if condition == "miss-across":
+        # across the first target's axis (ENU x,y: (-sin, cos) of its axis), a seeded side and distance
+        axis = math.radians(float(next(iter(_targets(mission).values())).get("axis_deg", 0.0))) if mission else 0.0
+        d = rng.uniform(*MISS_ACROSS_M) * rng.choice((-1.0, 1.0))
+        setup["target_offset_enu_m"] = [round(-d * math.sin(axis), 4), round(d * math.cos(axis), 4), 0.0]
     return setup
 
 
@@ -280,7 +287,7 @@ def write(out: Path, name: str, meta: dict, flights: list[dict]) -> Path:
 # ============================================================================ the run
 def fly(condition: str, vehicle: str, index: int, base_seed: int, mission: Path, work: Path, cfg, slot: int) -> dict:
     seed = run_seed(base_seed, condition, "perch", index)
-    setup = condition_setup(condition, seed)
+    setup = condition_setup(condition, seed, mission)
     flown_mission = mission_with_payload(mission, setup["payload_kg"], work)
     if vehicle == "arducopter":
         leftovers = reap_leftover_backends(work, cfg.instance_base + slot)

@@ -1,8 +1,8 @@
 """Safe ends: the abort reactions and 'stay perched'. Never drop the vehicle.
 
   disarm      on the ground: disarm if armed
-  hold_land   in flight, not perched: stop the trajectory, hold where we are, then land (or RTL,
-              where nothing is overhead)
+  hold_land   in flight, not perched: stop the trajectory (a thrust command: stop it by thrust
+              first, catch.py), hold where we are, then land (or RTL, where nothing is overhead)
   stay        perched: zero rates, thrust down to the dwell level; the gripper holds the vehicle
   pilot       the pilot changed the mode: we already stopped sending; do nothing more
   lost        link lost: the autopilot's GCS failsafe is in charge; wait for the link briefly
@@ -13,9 +13,10 @@ import math
 
 from sparo_mission.mission.config import Mission
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, across_unit, hold_position, hover_thrust_n, level_thrust, norm, perched_thrust_n,
+    PhaseContext, PhaseResult, across_unit, hover_thrust_n, level_thrust, norm, perched_thrust_n,
     returns, ticks, wait_for,
 )
+from sparo_mission.phases.catch import catch
 from sparo_mission.phases.land import land_and_wait
 from sparo_mission.types import Outcome, Trigger
 
@@ -79,7 +80,7 @@ async def hold_land(ctx: PhaseContext) -> PhaseResult:
         await _disarm_on_ground(ctx)
         return PhaseResult(Trigger.ENDED)
     if ctx.streaming and st.mode == "GUIDED":
-        ctx.stream(hold_position(st.p_m, st.yaw_rad))   # stop the trajectory, hold here
+        await catch(ctx, "abort")                         # stop the trajectory (or the thrust), hold here
     else:
         ctx.stop_stream()
         await ctx.port.hold()                             # BRAKE
@@ -120,8 +121,8 @@ async def stay(ctx: PhaseContext) -> PhaseResult:
     async for t in ticks():
         st = ctx.state
         if z0 - st.p_m[2] > STAY_DROP_M:
-            ctx.stream(hold_position(st.p_m, st.yaw_rad))
-            ctx.event("stay_not_attached", drop_m=z0 - st.p_m[2])
+            ctx.event("stay_not_attached", drop_m=z0 - st.p_m[2], v_up_m_s=st.v_m_s[2])
+            await catch(ctx, "not attached in the perched wait")
             ctx.data.conclude(Outcome.FAILED, keep=True)
             return await hold_land(ctx)
         if not st.armed:

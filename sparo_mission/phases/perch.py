@@ -29,14 +29,20 @@ So:
    confirm tells). Not the estimated position: ArduCopter's EKF position drifts by 5-7 cm in
    the second after the impact (the accelerometers' spike), while its velocity settles at once.
    Miss = the tip rose PASS_ABOVE_M past the target's top (it went by), or the final ascent took
-   longer than FINAL_ASCENT_MAX_S: caught with a position hold where it is.
+   longer than FINAL_ASCENT_MAX_S: caught where it is (catch.py: stopped by thrust, then a
+   position hold - a climbing vehicle handed straight to the position controller overshoots
+   into the target).
    Position gate: an estimate that stops being good to the perch tolerance before the final
    ascent (vehicle/position_source.py) is a miss too: held where it is, then the retreat below the
    anchor, and the retry's approach flies only on a good estimate again (else it lands).
 4. Confirm: level attitude, thrust ramped from the ascent thrust to confirm_thrust_fraction of
    hover; a vehicle hanging from closed claws stays up (it sags a few cm as the claws seat and it
    swings under the target, but z stays within CONFIRM_DROP_M of where it stopped); a free one
-   falls (at 30 % of hover 10 cm take 0.17 s) and is caught at once with a position hold.
+   falls and is caught at once: by its sink rate (CONFIRM_SINK_M_S, twice in a row, once it has
+   dropped CONFIRM_SINK_DROP_M: on ArduCopter's code a held vehicle seated at <= 0.11 m/s and
+   3.7 cm, a free one passed 0.36 m/s at 3.5 cm) or by CONFIRM_DROP_M, and stopped by thrust
+   before the position hold (catch.py: handed to the position controller while falling, it
+   went on to 2.0-2.5 m/s).
 """
 from __future__ import annotations
 
@@ -44,9 +50,10 @@ import math
 
 from sparo_mission.types import RateThrustTarget, Setpoint, Trigger, Vec3
 from sparo_mission.phases.base import (
-    PhaseContext, PhaseResult, Source, across_unit, contact_speed_m_s, fresh, hold_position, hover_thrust_n, level_quat,
+    PhaseContext, PhaseResult, Source, across_unit, contact_speed_m_s, fresh, hover_thrust_n, level_quat,
     level_thrust, norm, now_s, returns, sub, ticks, tip_m, wrap_pi,
 )
+from sparo_mission.phases.catch import catch
 from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
@@ -58,6 +65,8 @@ CONTACT_STOP_M_S = 0.12           # "stopped": mean upward speed below this ...
 CONTACT_STOP_S = 0.08             # ... over this long (>= 4 telemetry samples at 50 Hz)
 PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss
 CONFIRM_DROP_M = 0.10             # a held vehicle sags a few cm (compliant claws, swing); a free one falls
+CONFIRM_SINK_M_S = 0.3            # sinking faster than this (twice in a row) ...
+CONFIRM_SINK_DROP_M = 0.03        # ... once it has dropped this much: falling, not seating
 SURFACE_M = 0.015                 # tip this close to the surface counts as touching it (report)
 FRESH_S = 0.1                     # telemetry older than this (5 samples at 50 Hz) decides nothing:
                                   # a final ascent started on a stale tip flies blind into the target
@@ -190,9 +199,9 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         elif now > deadline_s:
             why = "no contact by T + margin"
         if why:
-            ctx.stream(hold_position(st.p_m, st.yaw_rad))      # catch it where it is
             ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
                       speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
+            await catch(ctx, why)                              # stop it where it is
             return PhaseResult(Trigger.MISSED, why)
 
     # contact: from now on never a position target until released (a pendulum about the target)
@@ -217,14 +226,16 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     low = m.perch.confirm_thrust_fraction * hover
     z_contact = st.p_m[2]
     ctx.stream(level_thrust(ascent_thrust, low, m.perch.confirm_duration_s / 2.0, yaw_final))
+    sinking = 0
     async for t in ticks():
         st = ctx.state
         drop = z_contact - st.p_m[2]
-        if drop > CONFIRM_DROP_M:
-            # not held: catch it now, in position control, where it is
-            ctx.stream(hold_position(st.p_m, st.yaw_rad))
+        sinking = sinking + 1 if drop > CONFIRM_SINK_DROP_M and -st.v_m_s[2] > CONFIRM_SINK_M_S else 0
+        if drop > CONFIRM_DROP_M or sinking >= 2:
+            # not held: stop the fall now, where it is
             data.attached = False
-            ctx.event("confirm_failed", target=target.name, drop_m=drop)
+            ctx.event("confirm_failed", target=target.name, drop_m=drop, v_up_m_s=st.v_m_s[2])
+            await catch(ctx, "confirm failed")
             return PhaseResult(Trigger.MISSED, f"confirm failed: dropped {drop:.2f} m at reduced thrust")
         if t >= m.perch.confirm_duration_s:
             break

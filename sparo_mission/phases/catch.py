@@ -1,0 +1,101 @@
+"""Catch a vehicle that climbs or falls under a thrust command: stop it by thrust, then hold.
+
+Why not a position hold at once (measured on ArduCopter 4.8's own flight code, over our physics):
+a failed perch confirm ramps the thrust to 30 % of hover, so the free vehicle falls. Handed to
+GUIDED's position controller at 0.6-0.8 m/s down (the confirm's 10 cm), it went on accelerating to
+2.0-2.5 m/s and stopped 1.0-1.5 m lower, 0.5 m under the retreat point and ~0.9 m above the ground
+(bench/results/perch_success.md). A switch from an attitude target to a position target starts
+AC_PosControl's vertical shaping from the vehicle's measured velocity *and acceleration* (falling
+at ~0.7 g), and the shaping is jerk-limited (PSC_JERK_Z): the demanded acceleration takes over a
+second to come round to "up", and the fall goes on all that time. The same hand-over after a miss
+at the top of the final ascent (climbing at 0.5 m/s, the tip beside the branch) overshot upward and
+the rotors touched the branch (wind-3: 4 of 4 flights on the real code).
+
+So the vehicle is stopped where the thrust still is ours: a level attitude and a thrust from the
+measured vertical speed, a(t) = K (v_goal - v_z), clamped, thrust = hover (1 + a / g); once the
+vertical speed has stayed under ARRESTED_M_S for SETTLED_S (a() is then ~0: nothing for the
+position controller to take over but a vehicle at rest), the position hold where it is. Level,
+not the attitude it has: a hanging or climbing vehicle after a perch is near level anyway, and a
+level body does not run sideways into the target while it stops.
+"""
+from __future__ import annotations
+
+import math
+
+from sparo_mission.phases.base import (
+    PhaseContext, fresh, hold_position, hover_thrust_n, level_quat, now_s, ticks,
+)
+from sparo_mission.types import RateThrustTarget, Setpoint, VehicleState
+
+G_M_S2 = 9.80665
+ARREST_GAIN_1_S = 8.0        # K: 0.5 m/s of error asks 4 m/s^2; a 0.5 m/s climb stops within
+                             # v/K ~ 6 cm (time constant 0.125 s, twice ArduCopter's ~60 ms lag)
+ARREST_UP_G = 0.6            # at most 1.6 x hover (and never above 90 % of thrust_max_n) ...
+ARREST_DOWN_G = 0.5          # ... at least 0.5 x hover
+ARREST_NEEDED_M_S = 0.2      # slower than this vertically: nothing to arrest, hold at once
+ARRESTED_M_S = 0.08          # "at rest" vertically ...
+SETTLED_S = 0.1              # ... for this long (5 telemetry samples)
+ARREST_MAX_S = 1.5           # a 2 m/s fall stops in ~0.6 s at 0.6 g; past this hand over anyway
+FRESH_S = 0.1                # telemetry older than this cannot steer a thrust: hold at once
+
+
+class VerticalArrest:
+    """Level attitude at `yaw_rad`, thrust from the measured vertical speed towards `v_goal_m_s`."""
+
+    def __init__(self, ctx: PhaseContext, yaw_rad: float, v_goal_m_s: float = 0.0):
+        self._ctx = ctx
+        self.v_goal_m_s = v_goal_m_s
+        self.q = level_quat(yaw_rad)
+        hover = hover_thrust_n(ctx)
+        v = ctx.mission.vehicle
+        self.hover_n = hover
+        self.f_max_n = min(hover * (1.0 + ARREST_UP_G), 0.9 * v.thrust_max_n)
+        self.f_min_n = max(hover * (1.0 - ARREST_DOWN_G), v.thrust_min_n)
+        self.last_thrust_n = hover
+
+    def thrust_for(self, v_up_m_s: float) -> float:
+        a = ARREST_GAIN_1_S * (self.v_goal_m_s - v_up_m_s)
+        return min(max(self.hover_n * (1.0 + a / G_M_S2), self.f_min_n), self.f_max_n)
+
+    def __call__(self, t_s: float) -> Setpoint:
+        st = self._ctx.state
+        if fresh(st, FRESH_S) and math.isfinite(st.v_m_s[2]):
+            self.last_thrust_n = self.thrust_for(st.v_m_s[2])
+        # stale telemetry: keep the last thrust (catch() hands over to the hold at once)
+        return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=self.last_thrust_n, q=self.q)
+
+
+async def catch(ctx: PhaseContext, why: str) -> VehicleState:
+    """Stop the vehicle where it is, by thrust first if it moves vertically, then hold its position.
+
+    Returns the state at the hand-over to the position hold. Logs `caught` (how fast it was
+    moving, how far it went, how long it took) so a report shows what the catch did."""
+    st = ctx.state
+    t0, z0, yaw = now_s(), st.p_m[2], st.yaw_rad
+    v0 = st.v_m_s[2]
+    peak = abs(v0)
+    # only after a thrust command: from position control to position control ArduCopter's target
+    # stays continuous, and the position hold stops the vehicle as its shaping allows
+    by_thrust = ctx.last_thrust_n is not None and abs(v0) >= ARREST_NEEDED_M_S and fresh(st, FRESH_S)
+    if by_thrust:
+        ctx.stream(VerticalArrest(ctx, yaw))
+        still_since = None
+        async for t in ticks():
+            st = ctx.state
+            if not fresh(st, FRESH_S):
+                break
+            vz = abs(st.v_m_s[2])
+            peak = max(peak, vz)
+            if vz < ARRESTED_M_S:
+                still_since = t if still_since is None else still_since
+                if t - still_since >= SETTLED_S:
+                    break
+            else:
+                still_since = None
+            if t >= ARREST_MAX_S:
+                break
+    st = ctx.state
+    ctx.stream(hold_position(st.p_m, st.yaw_rad))
+    ctx.event("caught", why=why, by_thrust=by_thrust, v_up_start_m_s=round(v0, 3), peak_v_m_s=round(peak, 3),
+              dz_m=round(st.p_m[2] - z0, 3), v_up_end_m_s=round(st.v_m_s[2], 3), duration_s=round(now_s() - t0, 3))
+    return st

@@ -1,0 +1,123 @@
+"""A vehicle that falls or climbs under a thrust command is stopped by thrust before the position
+hold (phases/catch.py): a failed perch confirm, a miss at the top of the final ascent, a perched
+wait that was not attached. On ArduCopter's code the position hold alone let a failed confirm fall
+to 2.0-2.5 m/s (its vertical shaping starts from the falling acceleration, jerk-limited)."""
+from __future__ import annotations
+
+import math
+
+from helpers.fake_vehicle import FakeVehicle, fast_mission
+from helpers.flights import events, fly
+
+from sparo_mission.phases import catch as catch_mod
+from sparo_mission.phases.catch import VerticalArrest
+from sparo_mission.phases.perch import CONFIRM_DROP_M, CONFIRM_SINK_M_S
+from sparo_mission.types import ExitCode, PositionTarget, RateThrustTarget, VehicleState
+
+
+class _Ctx:
+    def __init__(self, mission, v_up_m_s, link_age_s=0.0):
+        self.mission = mission
+        self.state = VehicleState(v_m_s=(0.0, 0.0, v_up_m_s), link_ok=True, link_age_s=link_age_s)
+
+
+def test_the_arrest_thrust_follows_the_vertical_speed_within_its_clamps():
+    m = fast_mission()
+    hover, f_max = m.vehicle.hover_thrust_n, m.vehicle.thrust_max_n
+    ctx = _Ctx(m, 0.0)
+    arrest = VerticalArrest(ctx, yaw_rad=0.4)
+    assert arrest(0.0).thrust_n == hover                           # at rest: hover, nothing to stop
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, -0.2), link_ok=True)  # sinking 0.2 m/s: K 0.2 = 1.6 m/s^2 up
+    assert math.isclose(arrest(0.02).thrust_n, hover * (1 + 8.0 * 0.2 / 9.80665), rel_tol=1e-9)
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, -2.0), link_ok=True)  # falling fast: the upper clamp
+    assert arrest(0.04).thrust_n == min(1.6 * hover, 0.9 * f_max)
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, 0.5), link_ok=True)   # climbing into the target: 4 m/s^2 down
+    assert math.isclose(arrest(0.05).thrust_n, hover * (1 - 8.0 * 0.5 / 9.80665), rel_tol=1e-9)
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, 1.0), link_ok=True)   # faster: the lower clamp
+    assert arrest(0.06).thrust_n == max(0.5 * hover, m.vehicle.thrust_min_n)
+    sp = arrest(0.08)
+    assert isinstance(sp, RateThrustTarget) and sp.w_rad_s == (0.0, 0.0, 0.0)
+    w, x, y, z = sp.q                                               # level, at the heading it had
+    assert abs(x) < 1e-12 and abs(y) < 1e-12 and math.isclose(2 * math.atan2(z, w), 0.4)
+
+
+def test_the_arrest_keeps_its_last_thrust_on_stale_telemetry():
+    m = fast_mission()
+    ctx = _Ctx(m, -0.4)
+    arrest = VerticalArrest(ctx, yaw_rad=0.0)
+    f = arrest(0.0).thrust_n
+    assert f > m.vehicle.hover_thrust_n
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, 3.0), link_ok=True, link_age_s=0.5)   # 0.5 s old
+    assert arrest(0.02).thrust_n == f
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, math.nan), link_ok=True)
+    assert arrest(0.04).thrust_n == f
+
+
+def _record_vz(v: FakeVehicle):
+    """Each setpoint as it reaches the vehicle, with the vehicle's vertical speed at that moment."""
+    seen = []
+    send = v.send
+
+    def spy(sp):
+        seen.append((v.now_s(), sp, v.v[2]))
+        send(sp)
+
+    v.send = spy
+    return seen
+
+
+async def test_a_failed_confirm_is_caught_by_thrust_before_the_position_hold(tmp_path):
+    seen = []
+
+    def setup(v):
+        v.gripper_closes = False          # contact, but the claws never close: every confirm fails
+        seen.append(_record_vz(v))
+
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=setup)
+    sent = seen[0]
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    failed, caught = events(lines, "confirm_failed"), events(lines, "caught")
+    assert len(failed) == m.perch.max_retries + 1
+    # found by its sink rate, before the 10 cm drop
+    for e in failed:
+        assert e["drop_m"] < CONFIRM_DROP_M and -e["v_up_m_s"] > CONFIRM_SINK_M_S
+    confirm_catches = [c for c in caught if c["why"] == "confirm failed"]
+    assert len(confirm_catches) == len(failed)
+    for c in confirm_catches:
+        assert c["by_thrust"] and c["v_up_start_m_s"] < -CONFIRM_SINK_M_S
+        assert abs(c["v_up_end_m_s"]) < catch_mod.ARRESTED_M_S
+        assert c["dz_m"] > -0.15                   # stopped within 15 cm of where it was found falling
+    # what went to the vehicle: after each sinking thrust command (the confirm's ramp), thrust
+    # above hover while it sank, and the first position target only once it was at rest
+    hover = m.vehicle.hover_thrust_n
+    for i, (t, sp, vz) in enumerate(sent):
+        if isinstance(sp, PositionTarget) and i > 0 and isinstance(sent[i - 1][1], RateThrustTarget):
+            assert abs(vz) < catch_mod.ARRESTED_M_S + 0.02, f"position target sent at {vz:.2f} m/s"
+    arrests = [sp.thrust_n for _, sp, vz in sent if isinstance(sp, RateThrustTarget) and vz < -0.2]
+    assert max(arrests) > 1.2 * hover
+
+
+async def test_a_miss_at_the_top_of_the_final_ascent_stops_the_climb_by_thrust(tmp_path):
+    seen = []
+
+    def setup(v):
+        v.miss_offset_m = (0.5, 0.0, 0.0)     # the branch is not there: the ascent climbs on
+        seen.append(_record_vz(v))
+
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=setup)
+    sent = seen[0]
+    assert code == ExitCode.FAILED_IN_FLIGHT
+    climbs = [c for c in events(lines, "caught") if c["by_thrust"] and c["v_up_start_m_s"] > 0.2]
+    assert climbs, "no miss caught while climbing"
+    hover = m.vehicle.hover_thrust_n
+    # thrust under hover while it climbed after a miss, and no position target while it still climbed
+    down = [sp.thrust_n for _, sp, vz in sent if isinstance(sp, RateThrustTarget) and vz > 0.2
+            and sp.thrust_n < hover]
+    assert down and min(down) < 0.7 * hover
+    for i, (t, sp, vz) in enumerate(sent):
+        if isinstance(sp, PositionTarget) and i > 0 and isinstance(sent[i - 1][1], RateThrustTarget):
+            assert abs(vz) < catch_mod.ARRESTED_M_S + 0.02
+    for c in climbs:
+        assert c["dz_m"] < 0.08                   # it rose at most 8 cm after the miss was seen
