@@ -18,7 +18,7 @@ for the condition at start:
 | survey-2cm | `--target-offset`: every target a seeded 0-2 cm per axis (ENU, each sign) from its anchor | as given (the application flies to the surveyed anchor) |
 | payload-1kg | `vehicle.mass_kg` + 1 kg (3.3 kg): the physics takes its mass from the mission file | `vehicle.mass_kg` + 1 kg: the planner and the hover thrust know it |
 | all | wind of a seeded 1-3 m/s with gusts, the survey error and the payload together | mass + 1 kg |
-| miss-across | `--target-offset`: every target a seeded 4-8 cm across its axis (either side), the survey gone wrong: every attempt misses; what counts is that each miss ends safe | as given |
+| miss-across | `--target-offset`: every target a seeded 7-10 cm across its axis (either side), the survey gone wrong: every attempt misses; what counts is that each miss ends safe | as given |
 
 The same seed per condition and index on both autopilots (same wind, same survey error).
 
@@ -67,7 +67,7 @@ GUST_TAU_S = 2.0
 SURVEY_MAX_M = 0.02          # the survey error, up to this much per axis
 PAYLOAD_KG = 1.0
 ALL_WIND_M_S = (1.0, 3.0)    # "all": a seeded mean wind in this range
-MISS_ACROSS_M = (0.04, 0.08) # "miss-across": the target this far across its axis (the claws' capture is ~3 cm)
+MISS_ACROSS_M = (0.07, 0.10) # "miss-across": the target this far across its axis (the claws reach ~6 cm)
 NO_FAULT = FaultDef("none", "none", what="no fault: a field condition")
 INSTANCE_BASE = 14           # ArduCopter -I of the first slot: clear of the tests' (6-8) and the campaign's (4-5)
 

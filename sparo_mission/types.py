@@ -100,6 +100,8 @@ class VehicleState:
                                              # autopilot failsafe) since we last commanded one
     position_problem: str | None = None      # the position estimate is not good to the perch tolerance
                                              # (vehicle/position_source.py: which source, what it says)
+    throttle: float = float("nan")           # the autopilot's collective throttle 0..1 (VFR_HUD), what
+                                             # ArduCopter's MOT_THST_HOVER learns from; nan: not reported
 
 
 @dataclass(frozen=True)

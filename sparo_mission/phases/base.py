@@ -224,22 +224,33 @@ def linear_move(p0_m: Vec3, p1_m: Vec3, speed_m_s: float, yaw_rad: float) -> tup
     Returns the source and the travel time [s]. Used where no optimised trajectory is needed
     (to the start point, retreat, detach descent): short, slow, obstacle-free by construction.
     """
-    d = sub(p1_m, p0_m)
-    dist = norm(d)
-    dur_s = dist / max(speed_m_s, 1e-3)
-    u = (d[0] / dist, d[1] / dist, d[2] / dist) if dist > 1e-6 else (0.0, 0.0, 0.0)
-    v = (u[0] * speed_m_s, u[1] * speed_m_s, u[2] * speed_m_s)
+    return polyline_move((p0_m, p1_m), speed_m_s, yaw_rad)
+
+
+def polyline_move(points_m: tuple[Vec3, ...], speed_m_s: float, yaw_rad: float) -> tuple[Source, float]:
+    """Straight legs through `points_m` at constant speed (velocity feed-forward along each leg),
+    then hold the last point. Returns the source and the travel time [s]."""
+    legs = []                                    # (start, unit vector, start time, duration)
+    t = 0.0
+    for a, b in zip(points_m, points_m[1:]):
+        d = sub(b, a)
+        dist = norm(d)
+        dur = dist / max(speed_m_s, 1e-3)
+        u = (d[0] / dist, d[1] / dist, d[2] / dist) if dist > 1e-6 else (0.0, 0.0, 0.0)
+        legs.append((a, u, t, dur))
+        t += dur
     yaw = wrap_pi(yaw_rad)
-    end = PositionTarget(p_m=tuple(p1_m), yaw_rad=yaw)
+    end = PositionTarget(p_m=tuple(points_m[-1]), yaw_rad=yaw)
 
     def source(t_s: float) -> Setpoint:
-        if t_s >= dur_s:
-            return end
-        s = t_s * speed_m_s
-        return PositionTarget(p_m=(p0_m[0] + u[0] * s, p0_m[1] + u[1] * s, p0_m[2] + u[2] * s),
-                              v_m_s=v, yaw_rad=yaw)
+        for a, u, t0, dur in legs:
+            if t_s < t0 + dur:
+                s = (t_s - t0) * speed_m_s
+                return PositionTarget(p_m=(a[0] + u[0] * s, a[1] + u[1] * s, a[2] + u[2] * s),
+                                      v_m_s=(u[0] * speed_m_s, u[1] * speed_m_s, u[2] * speed_m_s), yaw_rad=yaw)
+        return end
 
-    return source, dur_s
+    return source, t
 
 
 def perched_heading(ctx: PhaseContext) -> float:

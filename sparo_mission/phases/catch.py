@@ -13,8 +13,9 @@ the rotors touched the branch (wind-3: 4 of 4 flights on the real code).
 
 So the vehicle is stopped where the thrust still is ours: a level attitude and a thrust from the
 measured vertical speed, a(t) = K (v_goal - v_z), clamped, thrust = hover (1 + a / g); once the
-vertical speed has stayed under ARRESTED_M_S for SETTLED_S (a() is then ~0: nothing for the
-position controller to take over but a vehicle at rest), the position hold where it is. Level,
+vertical speed has stayed within ARRESTED_M_S of v_goal for SETTLED_S (a() is then ~0: nothing
+for the position controller to take over but a vehicle at rest, or sinking slowly away from the
+target: v_goal = AWAY_M_S after a miss under it), the position hold where it is. Level,
 not the attitude it has: a hanging or climbing vehicle after a perch is near level anyway, and a
 level body does not run sideways into the target while it stops.
 """
@@ -32,7 +33,9 @@ ARREST_GAIN_1_S = 8.0        # K: 0.5 m/s of error asks 4 m/s^2; a 0.5 m/s climb
                              # v/K ~ 6 cm (time constant 0.125 s, twice ArduCopter's ~60 ms lag)
 ARREST_UP_G = 0.6            # at most 1.6 x hover (and never above 90 % of thrust_max_n) ...
 ARREST_DOWN_G = 0.5          # ... at least 0.5 x hover
-ARREST_NEEDED_M_S = 0.2      # slower than this vertically: nothing to arrest, hold at once
+ARREST_NEEDED_M_S = 0.05     # slower than this vertically (and no v_goal): nothing to arrest, hold at once
+AWAY_M_S = -0.2              # after a miss under a target: stop moving *down*, away from it (the props are
+                             # ~5 cm under the branch when the tip is 5 cm past its top)
 ARRESTED_M_S = 0.08          # "at rest" vertically ...
 SETTLED_S = 0.1              # ... for this long (5 telemetry samples)
 ARREST_MAX_S = 1.5           # a 2 m/s fall stops in ~0.6 s at 0.6 g; past this hand over anyway
@@ -65,8 +68,9 @@ class VerticalArrest:
         return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=self.last_thrust_n, q=self.q)
 
 
-async def catch(ctx: PhaseContext, why: str) -> VehicleState:
-    """Stop the vehicle where it is, by thrust first if it moves vertically, then hold its position.
+async def catch(ctx: PhaseContext, why: str, v_goal_m_s: float = 0.0) -> VehicleState:
+    """Stop the vehicle where it is (or bring it to `v_goal_m_s` vertically: AWAY_M_S under a
+    target), by thrust first if it moves under a thrust command, then hold its position.
 
     Returns the state at the hand-over to the position hold. Logs `caught` (how fast it was
     moving, how far it went, how long it took) so a report shows what the catch did."""
@@ -76,16 +80,17 @@ async def catch(ctx: PhaseContext, why: str) -> VehicleState:
     peak = abs(v0)
     # only after a thrust command: from position control to position control ArduCopter's target
     # stays continuous, and the position hold stops the vehicle as its shaping allows
-    by_thrust = ctx.last_thrust_n is not None and abs(v0) >= ARREST_NEEDED_M_S and fresh(st, FRESH_S)
+    by_thrust = (ctx.last_thrust_n is not None and fresh(st, FRESH_S)
+                 and (abs(v0 - v_goal_m_s) >= ARREST_NEEDED_M_S or v_goal_m_s != 0.0))
     if by_thrust:
-        ctx.stream(VerticalArrest(ctx, yaw))
+        ctx.stream(VerticalArrest(ctx, yaw, v_goal_m_s))
         still_since = None
         async for t in ticks():
             st = ctx.state
             if not fresh(st, FRESH_S):
                 break
-            vz = abs(st.v_m_s[2])
-            peak = max(peak, vz)
+            vz = abs(st.v_m_s[2] - v_goal_m_s)
+            peak = max(peak, abs(st.v_m_s[2]))
             if vz < ARRESTED_M_S:
                 still_since = t if still_since is None else still_since
                 if t - still_since >= SETTLED_S:
@@ -96,6 +101,7 @@ async def catch(ctx: PhaseContext, why: str) -> VehicleState:
                 break
     st = ctx.state
     ctx.stream(hold_position(st.p_m, st.yaw_rad))
-    ctx.event("caught", why=why, by_thrust=by_thrust, v_up_start_m_s=round(v0, 3), peak_v_m_s=round(peak, 3),
+    ctx.event("caught", why=why, by_thrust=by_thrust, v_goal_m_s=v_goal_m_s, v_up_start_m_s=round(v0, 3),
+              peak_v_m_s=round(peak, 3),
               dz_m=round(st.p_m[2] - z0, 3), v_up_end_m_s=round(st.v_m_s[2], 3), duration_s=round(now_s() - t0, 3))
     return st

@@ -53,7 +53,7 @@ from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, Source, across_unit, contact_speed_m_s, fresh, hover_thrust_n, level_quat,
     level_thrust, norm, now_s, returns, sub, ticks, tip_m, wrap_pi,
 )
-from sparo_mission.phases.catch import catch
+from sparo_mission.phases.catch import AWAY_M_S, catch
 from sparo_mission.phases.terminal_guidance import LEAN_LAG_S, LeanBeyondPlan, TerminalGuidance
 
 FINAL_ASCENT_M = 0.10             # open-loop the last this far below the target's underside
@@ -201,7 +201,9 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         if why:
             ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
                       speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
-            await catch(ctx, why)                              # stop it where it is
+            # stop it where it is; in the final ascent (under the target, climbing on a thrust)
+            # bring it to a descent away from the target first
+            await catch(ctx, why, AWAY_M_S if ascent_since is not None else 0.0)
             return PhaseResult(Trigger.MISSED, why)
 
     # contact: from now on never a position target until released (a pendulum about the target)

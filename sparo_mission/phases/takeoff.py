@@ -1,6 +1,8 @@
-"""Takeoff: arm, climb to the start height (autopilot takeoff), then fly to the start point."""
+"""Takeoff: arm, climb to the start height (autopilot takeoff), fly to the start point, and check
+there that thrust in newtons will mean what it says (hover_check.py)."""
 from __future__ import annotations
 
+from sparo_mission.phases import hover_check
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, hold_position, linear_move, norm, returns, sub, wait_for,
 )
@@ -37,4 +39,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
                         travel_s + timeout_s)
     if not ok:
         return PhaseResult(Trigger.FAILED, "takeoff: did not settle at the start point")
+    # settled in position hold: does the thrust mapping's hover throttle match this vehicle's?
+    problem = await hover_check.check(ctx)
+    if problem is not None:
+        return PhaseResult(Trigger.FAILED, f"hover check: {problem}")
     return PhaseResult(Trigger.AT_START)

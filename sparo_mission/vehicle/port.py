@@ -55,3 +55,10 @@ class VehiclePort(Protocol):
     async def land(self) -> None: ...
 
     async def return_to_launch(self) -> None: ...
+
+    def hover_throttle(self) -> float | None:
+        """The throttle the link maps thrust_n with as hover (MOT_THST_HOVER, or use_hover_throttle's);
+        None: this vehicle takes thrust in newtons, there is nothing to check."""
+
+    def use_hover_throttle(self, throttle: float) -> None:
+        """Map thrust_n with this hover throttle from now on (measured in a steady hover)."""

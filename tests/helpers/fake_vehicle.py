@@ -52,6 +52,11 @@ class FakeVehicle:
                                             # SetpointCheck refuses one: never reach the vehicle
         self.reject_when = None             # or a predicate: refuse every setpoint it holds for
         self.position_problem: str | None = None   # the position gate's verdict line (None: good)
+        # thrust mapping like ArduCopter's (vehicle/thrust.py): None takes newtons as they are; with
+        # a learned hover throttle, thrust T is sent as T / (m g) x learned and the vehicle makes
+        # throttle / true_hover_throttle x m g of it (a payload the learned value does not know)
+        self.learned_hover_throttle: float | None = None
+        self.true_hover_throttle: float | None = None
         # -- state
         self.p = [0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0]
@@ -156,6 +161,30 @@ class FakeVehicle:
         self.commands.append("rtl")
         self._command_mode("RTL")
 
+    def hover_throttle(self):
+        return self.learned_hover_throttle
+
+    def use_hover_throttle(self, throttle):
+        self.commands.append(f"hover_throttle {throttle:.3f}")
+        self.learned_hover_throttle = throttle
+
+    def _thrust_made_n(self, thrust_n):
+        """What the motors make of a thrust command (the mapping's hover against the true one)."""
+        if self.learned_hover_throttle is None or self.true_hover_throttle is None:
+            return thrust_n
+        return thrust_n * self.learned_hover_throttle / self.true_hover_throttle
+
+    def _throttle(self):
+        """The throttle the autopilot reports (VFR_HUD: whole percent, truncated): the true hover's
+        in position control."""
+        if self.true_hover_throttle is None or not self.armed:
+            return math.nan
+        sp = self.sp
+        throttle = self.true_hover_throttle
+        if isinstance(sp, RateThrustTarget) and self.learned_hover_throttle is not None:
+            throttle = sp.thrust_n / self.hover_n * self.learned_hover_throttle
+        return int(throttle * 100) / 100.0
+
     # ------------------------------------------------------------------ physics
     @property
     def in_air(self):
@@ -174,7 +203,7 @@ class FakeVehicle:
                 q=(math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)), yaw_rad=self.yaw,
                 armed=self.armed, mode=self.mode, in_air=self.in_air, battery_pct=self.battery_pct,
                 link_ok=self.link_ok, home_set=True, armable=True, mode_external=self.modes.external,
-                position_problem=self.position_problem)
+                position_problem=self.position_problem, throttle=self._throttle())
             self.history.append({"t": now, "p": tuple(self.p), "gripper": self.gripper,
                                  "yaw": self.yaw_cont, "attached": self.attached_to, "mode": self.mode,
                                  "armed": self.armed})
@@ -209,7 +238,7 @@ class FakeVehicle:
             if sp.yaw_rad is not None:
                 self._set_yaw(self.yaw_cont + math.atan2(math.sin(sp.yaw_rad - self.yaw), math.cos(sp.yaw_rad - self.yaw)))
         elif isinstance(sp, RateThrustTarget):
-            az = (sp.thrust_n - self.hover_n) / self.mass
+            az = (self._thrust_made_n(sp.thrust_n) - self.hover_n) / self.mass
             self.v = [0.0, 0.0, self.v[2] + az * dt]
             self.p[2] = max(0.0, self.p[2] + self.v[2] * dt)
             self._set_yaw(self.yaw_cont + sp.w_rad_s[2] * dt)

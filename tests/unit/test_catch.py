@@ -111,6 +111,7 @@ async def test_a_miss_at_the_top_of_the_final_ascent_stops_the_climb_by_thrust(t
     assert code == ExitCode.FAILED_IN_FLIGHT
     climbs = [c for c in events(lines, "caught") if c["by_thrust"] and c["v_up_start_m_s"] > 0.2]
     assert climbs, "no miss caught while climbing"
+    assert all(c["v_goal_m_s"] == catch_mod.AWAY_M_S for c in climbs)     # away from the target: down
     hover = m.vehicle.hover_thrust_n
     # thrust under hover while it climbed after a miss, and no position target while it still climbed
     down = [sp.thrust_n for _, sp, vz in sent if isinstance(sp, RateThrustTarget) and vz > 0.2
@@ -118,6 +119,35 @@ async def test_a_miss_at_the_top_of_the_final_ascent_stops_the_climb_by_thrust(t
     assert down and min(down) < 0.7 * hover
     for i, (t, sp, vz) in enumerate(sent):
         if isinstance(sp, PositionTarget) and i > 0 and isinstance(sent[i - 1][1], RateThrustTarget):
-            assert abs(vz) < catch_mod.ARRESTED_M_S + 0.02
+            assert abs(vz - catch_mod.AWAY_M_S) < catch_mod.ARRESTED_M_S + 0.02
     for c in climbs:
-        assert c["dz_m"] < 0.08                   # it rose at most 8 cm after the miss was seen
+        assert c["dz_m"] < 0.04                   # it rose at most 4 cm after the miss was seen
+        assert abs(c["v_up_end_m_s"] - catch_mod.AWAY_M_S) < catch_mod.ARRESTED_M_S
+
+
+def test_polyline_move_flies_each_leg_at_the_speed_then_holds_the_end():
+    from sparo_mission.phases.base import polyline_move
+    src, dur = polyline_move(((0.0, 0.0, 2.0), (0.0, 0.0, 1.8), (0.3, 0.4, 1.8)), 0.4, 0.0)
+    assert math.isclose(dur, (0.2 + 0.5) / 0.4)
+    a = src(0.25)                                  # on the first leg: straight down
+    assert a.p_m == (0.0, 0.0, 1.9) and a.v_m_s == (0.0, 0.0, -0.4)
+    b = src(0.5 + 0.625)                           # half-way along the second leg
+    assert all(math.isclose(x, y) for x, y in zip(b.p_m, (0.15, 0.2, 1.8)))
+    assert all(math.isclose(x, y) for x, y in zip(b.v_m_s, (0.24, 0.32, 0.0)))
+    assert src(dur + 1.0).p_m == (0.3, 0.4, 1.8) and src(dur + 1.0).v_m_s == (0.0, 0.0, 0.0)
+
+
+async def test_after_a_miss_above_the_underside_the_retreat_goes_straight_down_first(tmp_path):
+    m = fast_mission()
+    code, ex, v, lines = await fly(tmp_path, m, setup=lambda v: setattr(v, "miss_offset_m", (0.5, 0.0, 0.0)))
+    retreats = events(lines, "retreat")
+    assert retreats
+    t = m.targets[0]
+    clear_tip_z = t.anchor_m[2] - t.diameter_m / 2 - 0.10
+    for r in retreats:
+        (via,) = r["via_m"]                           # one vertical leg, then to the safe point
+        assert math.isclose(via[2] + m.gripper.tip_offset_m[2], clear_tip_z, abs_tol=1e-9)
+        # what was sent for that leg: straight down at the retreat speed from where it was caught
+        down = [sp for _, sp in v.sent if isinstance(sp, PositionTarget) and sp.v_m_s == (0.0, 0.0, -0.4)
+                and math.isclose(sp.p_m[0], via[0]) and math.isclose(sp.p_m[1], via[1])]
+        assert down and min(sp.p_m[2] for sp in down) >= via[2] - 1e-9

@@ -70,7 +70,9 @@ REQUIRED_STREAMS = ("position_velocity_ned", "attitude_quaternion")
 # Streams MAVSDK's telemetry plugin has no setter for: SET_MESSAGE_INTERVAL by message id.
 # EKF_STATUS_REPORT carries the EKF's solution flags and test ratios (the position gate, in
 # flight too: 5 Hz so that a degraded estimate is seen within ~0.2 s).
-DIRECT_STREAM_RATES_HZ: dict[str, tuple[int, float]] = {"EKF_STATUS_REPORT": (193, 5.0)}
+# VFR_HUD carries the collective throttle the hover check compares with MOT_THST_HOVER
+# (phases/hover_check.py).
+DIRECT_STREAM_RATES_HZ: dict[str, tuple[int, float]] = {"EKF_STATUS_REPORT": (193, 5.0), "VFR_HUD": (74, 10.0)}
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 
 # Our own HEARTBEATs besides MAVSDK's 1 Hz ones. ArduCopter's GCS failsafe counts only HEARTBEATs
@@ -403,8 +405,18 @@ class MavsdkLink:
 
     @property
     def thrust_hover_norm(self) -> float | None:
-        """MOT_THST_HOVER as read from the vehicle (None until preflight read it)."""
+        """The hover throttle thrust is mapped with: MOT_THST_HOVER as read from the vehicle (None
+        until preflight read it), or what the flight measured (use_hover_throttle)."""
         return self.parameters.thrust_hover_norm
+
+    def hover_throttle(self) -> float | None:
+        return self.parameters.thrust_hover_norm
+
+    def use_hover_throttle(self, throttle: float) -> None:
+        """Map newtons with this hover throttle from now on (phases/hover_check.py measured it)."""
+        if not 0.0 < throttle < 1.0:
+            raise ValueError(f"hover throttle {throttle!r} outside (0, 1)")
+        self.parameters.thrust_hover_norm = throttle
 
     def add_mode_listener(self, listener: Callable[[str, str, bool], None]) -> None:
         """`listener(old_mode, new_mode, external)` is called on the event loop at each mode change."""

@@ -27,6 +27,7 @@ from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 _log = logging.getLogger(__name__)
 
 VERDICT_PERIOD_S = 0.05   # the position gate judges the newest reports at most this often
+THROTTLE_FRESH_S = 1.0    # VFR_HUD comes at 10 Hz (SRn_EXTRA2): older than this, the throttle is unknown
 
 
 class TelemetryCache:
@@ -66,6 +67,7 @@ class TelemetryCache:
         self.gps_report: tuple[float, ps.GpsFix] | None = None
         self.extnav_stamps: collections.deque[float] = collections.deque(maxlen=50)
         self.extnav_sigma_m = math.nan
+        self.throttle_report: tuple[float, float] | None = None   # (arrival, VFR_HUD throttle 0..1)
         self.position_sources: tuple[int | None, int | None] | None = None   # EK3_SRC1_POSXY, _POSZ
         self.position_tolerance_m: float | None = None
         self._verdict: str | None = None
@@ -90,6 +92,7 @@ class TelemetryCache:
             (direct.subscribe_message("GPS_RAW_INT", self._on_gps_raw), direct.unsubscribe_message),
             (direct.subscribe_message("VISION_POSITION_ESTIMATE", self._on_extnav), direct.unsubscribe_message),
             (direct.subscribe_message("ODOMETRY", self._on_extnav), direct.unsubscribe_message),
+            (direct.subscribe_message("VFR_HUD", self._on_vfr_hud), direct.unsubscribe_message),
         ]
         self._subscriptions = [(unsubscribe, handle) for handle, unsubscribe in subs]
 
@@ -188,6 +191,15 @@ class TelemetryCache:
         except (ValueError, KeyError, TypeError):
             return
         self.gps_report = (self._clock(), report)
+
+    def _on_vfr_hud(self, message, _user_data=None) -> None:
+        """VFR_HUD.throttle: ArduCopter's motors->get_throttle() x 100, truncated to an integer -
+        the collective throttle its hover learner averages into MOT_THST_HOVER."""
+        try:
+            throttle = int(json.loads(message.fields_json)["throttle"]) / 100.0
+        except (ValueError, KeyError, TypeError):
+            return
+        self.throttle_report = (self._clock(), throttle)
 
     def _on_extnav(self, message, _user_data=None) -> None:
         """VISION_POSITION_ESTIMATE or ODOMETRY passing our link (a mocap/VIO forwarder beside us)."""
@@ -291,4 +303,12 @@ class TelemetryCache:
             link_age_s=link_age_s,
             mode_external=self.modes.external,
             position_problem=self.position_problem(),
+            throttle=self.throttle(),
         )
+
+    def throttle(self) -> float:
+        """The newest VFR_HUD throttle, nan if none came in the last THROTTLE_FRESH_S."""
+        report = self.throttle_report
+        if report is None or self._clock() - report[0] > THROTTLE_FRESH_S:
+            return math.nan
+        return report[1]
