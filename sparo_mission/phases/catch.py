@@ -68,9 +68,10 @@ class VerticalArrest:
         return RateThrustTarget(w_rad_s=(0.0, 0.0, 0.0), thrust_n=self.last_thrust_n, q=self.q)
 
 
-async def catch(ctx: PhaseContext, why: str, v_goal_m_s: float = 0.0) -> VehicleState:
+async def catch(ctx: PhaseContext, why: str, v_goal_m_s: float = 0.0, *, by_thrust: bool = False) -> VehicleState:
     """Stop the vehicle where it is (or bring it to `v_goal_m_s` vertically: AWAY_M_S under a
-    target), by thrust first if it moves under a thrust command, then hold its position.
+    target), by thrust first if it moves under a thrust command (or `by_thrust`: right under a
+    target, where the position controller's shaped stop - ~1 m/s^2 - is too long), then hold.
 
     Returns the state at the hand-over to the position hold. Logs `caught` (how fast it was
     moving, how far it went, how long it took) so a report shows what the catch did."""
@@ -80,7 +81,7 @@ async def catch(ctx: PhaseContext, why: str, v_goal_m_s: float = 0.0) -> Vehicle
     peak = abs(v0)
     # only after a thrust command: from position control to position control ArduCopter's target
     # stays continuous, and the position hold stops the vehicle as its shaping allows
-    by_thrust = (ctx.last_thrust_n is not None and fresh(st, FRESH_S)
+    by_thrust = ((by_thrust or ctx.last_thrust_n is not None) and fresh(st, FRESH_S)
                  and (abs(v0 - v_goal_m_s) >= ARREST_NEEDED_M_S or v_goal_m_s != 0.0))
     if by_thrust:
         ctx.stream(VerticalArrest(ctx, yaw, v_goal_m_s))

@@ -28,7 +28,8 @@ So:
    (closure follows 44 ms later, or the impact stopped us even if the claws did not close: the
    confirm tells). Not the estimated position: ArduCopter's EKF position drifts by 5-7 cm in
    the second after the impact (the accelerometers' spike), while its velocity settles at once.
-   Miss = the tip rose PASS_ABOVE_M past the target's top (it went by), or the final ascent took
+   Miss = the tip rose PASS_ABOVE_M past the target's top (it went by; PASS_CLIMBING_M if it still
+   climbs: a contact has stopped by then; in the final ascent or before it), or the final ascent took
    longer than FINAL_ASCENT_MAX_S: caught where it is (catch.py: stopped by thrust, then a
    position hold - a climbing vehicle handed straight to the position controller overshoots
    into the target).
@@ -63,7 +64,11 @@ FINAL_ASCENT_MAX_S = 1.0          # 10 cm at >= 0.3 m/s take 0.33 s: much longer
 CONTACT_NEAR_M = 0.08             # tip this close to the target's surface: the stop is the impact
 CONTACT_STOP_M_S = 0.12           # "stopped": mean upward speed below this ...
 CONTACT_STOP_S = 0.08             # ... over this long (>= 4 telemetry samples at 50 Hz)
-PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss
+PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss ...
+PASS_CLIMBING_M = 0.02            # ... or this far and still climbing faster than CLIMBING_M_S (a contact
+CLIMBING_M_S = 0.1                # has stopped at <= r + 0.5 cm by then): the props are 3 cm further under it
+PASS_NEAR_M = 0.40                # ... with the tip this close across the target's axis (the props reach
+                                  # arm + prop radius = 0.35 m from the centre): under it, not beside it
 CONFIRM_DROP_M = 0.10             # a held vehicle sags a few cm (compliant claws, swing); a free one falls
 CONFIRM_SINK_M_S = 0.3            # sinking faster than this (twice in a row) ...
 CONFIRM_SINK_DROP_M = 0.03        # ... once it has dropped this much: falling, not seating
@@ -192,7 +197,10 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         elif ctx.stream_held_since(data.traj_started_s):
             # a stalled loop: the time-indexed trajectory (or the ascent) resumed late is stale
             why = "our setpoint stream was held before contact"
-        elif ascent_since is not None and err[2] > r + PASS_ABOVE_M:
+        elif up_to_date and _across(target, err) < PASS_NEAR_M and (
+                err[2] > r + PASS_ABOVE_M or (err[2] > r + PASS_CLIMBING_M and st.v_m_s[2] > CLIMBING_M_S)):
+            # in the final ascent or before it (tracking the plan's push above the anchor with the
+            # tip more than CAPTURE_M beside it): beside the target, the props rise towards it
             why = f"the tip went {err[2] - r:.2f} m past the top of the target"
         elif ascent_since is not None and now - ascent_since > FINAL_ASCENT_MAX_S:
             why = f"no contact {FINAL_ASCENT_MAX_S:.1f} s into the final ascent"
@@ -201,9 +209,9 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         if why:
             ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
                       speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
-            # stop it where it is; in the final ascent (under the target, climbing on a thrust)
-            # bring it to a descent away from the target first
-            await catch(ctx, why, AWAY_M_S if ascent_since is not None else 0.0)
+            # stop it where it is; climbing under the target: by thrust, into a descent away from it
+            climbing_under = ascent_since is not None or st.v_m_s[2] > CLIMBING_M_S
+            await catch(ctx, why, AWAY_M_S if climbing_under else 0.0, by_thrust=climbing_under)
             return PhaseResult(Trigger.MISSED, why)
 
     # contact: from now on never a position target until released (a pendulum about the target)

@@ -45,6 +45,7 @@ class FakeVehicle:
         # -- fault switches
         self.gripper_closes = True         # False: contact happens but the gripper never closes
         self.miss_offset_m = (0.0, 0.0, 0.0)   # the branch is really here relative to the anchor
+        self.track_bias_m = (0.0, 0.0, 0.0)    # position control settles this far off its target (wind)
         self.open_after_rad: float | None = 3.0   # None: the gripper never opens (yaw turns freely)
         self.disarm_when_idle_s: float | None = None  # land detector: disarm after idle this long
         self.prearm_ok = True
@@ -245,6 +246,7 @@ class FakeVehicle:
         self._contact()
 
     def _track(self, goal, vff, dt, tau=0.15):
+        goal = [goal[i] + self.track_bias_m[i] for i in range(3)]
         new_v = [vff[i] + (goal[i] - self.p[i]) / tau for i in range(3)]
         s = math.sqrt(sum(x * x for x in new_v))
         if s > 3.0:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 
 from helpers.fake_vehicle import FakeVehicle, fast_mission
-from helpers.flights import events, fly
+from helpers.flights import events, fly, until_state
 
 from sparo_mission.phases import catch as catch_mod
 from sparo_mission.phases.catch import VerticalArrest
@@ -151,3 +151,26 @@ async def test_after_a_miss_above_the_underside_the_retreat_goes_straight_down_f
         down = [sp for _, sp in v.sent if isinstance(sp, PositionTarget) and sp.v_m_s == (0.0, 0.0, -0.4)
                 and math.isclose(sp.p_m[0], via[0]) and math.isclose(sp.p_m[1], via[1])]
         assert down and min(sp.p_m[2] for sp in down) >= via[2] - 1e-9
+
+
+async def test_a_tip_tracked_past_the_top_beside_the_target_is_a_miss_before_any_final_ascent(tmp_path):
+    """The wind holds the vehicle 12 cm across (more than the capture width: no final ascent) while
+    the plan's push above the anchor lifts the tip past the target's top, the props under it. On
+    ArduCopter's code in 3 m/s of wind this went on until the rotors touched the branch."""
+    m = fast_mission()
+
+    async def wind_from_the_approach_on(ex, v):
+        await until_state(ex, "approach")
+        v.track_bias_m = (0.12, 0.0, 0.0)
+
+    code, ex, v, lines = await fly(tmp_path, m, during=wind_from_the_approach_on)
+    misses = events(lines, "no_contact")
+    assert misses and all("past the top" in e["reason"] and not e["final_ascent"] for e in misses)
+    assert not events(lines, "final_ascent")
+    r = m.targets[0].diameter_m / 2
+    for e in misses:          # found 2 cm past the top while still climbing, not 5
+        assert e["tip_error_m"][2] < r + 0.03
+    caught = events(lines, "caught")
+    assert len(caught) == len(misses)
+    assert all(c["by_thrust"] and c["v_goal_m_s"] == catch_mod.AWAY_M_S for c in caught)
+    assert code == ExitCode.FAILED_IN_FLIGHT and not v.armed
