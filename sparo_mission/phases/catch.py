@@ -29,10 +29,11 @@ from sparo_mission.phases.base import (
 from sparo_mission.types import RateThrustTarget, Setpoint, VehicleState
 
 G_M_S2 = 9.80665
-ARREST_GAIN_1_S = 8.0        # K: 0.5 m/s of error asks 4 m/s^2; a 0.5 m/s climb stops within
-                             # v/K ~ 6 cm (time constant 0.125 s, twice ArduCopter's ~60 ms lag)
+ARREST_GAIN_1_S = 10.0       # K: 0.5 m/s of error asks 5 m/s^2; a 0.4 m/s climb under a target (the
+                             # miss is seen 2 cm past its top, the props ~3 cm under it) turns within
+                             # ~2 cm (time constant 0.1 s, ~1.7 x ArduCopter's ~60 ms lag)
 ARREST_UP_G = 0.6            # at most 1.6 x hover (and never above 90 % of thrust_max_n) ...
-ARREST_DOWN_G = 0.5          # ... at least 0.5 x hover
+ARREST_DOWN_G = 0.7          # ... at least 0.3 x hover (what the perch confirm ramps to anyway)
 ARREST_NEEDED_M_S = 0.05     # slower than this vertically (and no v_goal): nothing to arrest, hold at once
 AWAY_M_S = -0.2              # after a miss under a target: stop moving *down*, away from it (the props are
                              # ~5 cm under the branch when the tip is 5 cm past its top)

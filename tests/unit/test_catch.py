@@ -27,14 +27,14 @@ def test_the_arrest_thrust_follows_the_vertical_speed_within_its_clamps():
     ctx = _Ctx(m, 0.0)
     arrest = VerticalArrest(ctx, yaw_rad=0.4)
     assert arrest(0.0).thrust_n == hover                           # at rest: hover, nothing to stop
-    ctx.state = VehicleState(v_m_s=(0.0, 0.0, -0.2), link_ok=True)  # sinking 0.2 m/s: K 0.2 = 1.6 m/s^2 up
-    assert math.isclose(arrest(0.02).thrust_n, hover * (1 + 8.0 * 0.2 / 9.80665), rel_tol=1e-9)
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, -0.2), link_ok=True)  # sinking 0.2 m/s: K 0.2 = 2 m/s^2 up
+    assert math.isclose(arrest(0.02).thrust_n, hover * (1 + 10.0 * 0.2 / 9.80665), rel_tol=1e-9)
     ctx.state = VehicleState(v_m_s=(0.0, 0.0, -2.0), link_ok=True)  # falling fast: the upper clamp
     assert arrest(0.04).thrust_n == min(1.6 * hover, 0.9 * f_max)
-    ctx.state = VehicleState(v_m_s=(0.0, 0.0, 0.5), link_ok=True)   # climbing into the target: 4 m/s^2 down
-    assert math.isclose(arrest(0.05).thrust_n, hover * (1 - 8.0 * 0.5 / 9.80665), rel_tol=1e-9)
+    ctx.state = VehicleState(v_m_s=(0.0, 0.0, 0.5), link_ok=True)   # climbing into the target: 5 m/s^2 down
+    assert math.isclose(arrest(0.05).thrust_n, hover * (1 - 10.0 * 0.5 / 9.80665), rel_tol=1e-9)
     ctx.state = VehicleState(v_m_s=(0.0, 0.0, 1.0), link_ok=True)   # faster: the lower clamp
-    assert arrest(0.06).thrust_n == max(0.5 * hover, m.vehicle.thrust_min_n)
+    assert math.isclose(arrest(0.06).thrust_n, max((1 - 0.7) * hover, m.vehicle.thrust_min_n))
     sp = arrest(0.08)
     assert isinstance(sp, RateThrustTarget) and sp.w_rad_s == (0.0, 0.0, 0.0)
     w, x, y, z = sp.q                                               # level, at the heading it had
