@@ -210,7 +210,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
             ctx.event("no_contact", target=target.name, reason=why, tip_error_m=list(err),
                       speed_m_s=norm(st.v_m_s), final_ascent=ascent_since is not None)
             # stop it where it is; climbing under the target: by thrust, into a descent away from it
-            climbing_under = ascent_since is not None or st.v_m_s[2] > CLIMBING_M_S
+            # (not on an estimate the gate refused: its vertical speed steers the thrust)
+            climbing_under = st.position_problem is None and (ascent_since is not None or st.v_m_s[2] > CLIMBING_M_S)
             await catch(ctx, why, AWAY_M_S if climbing_under else 0.0, by_thrust=climbing_under)
             return PhaseResult(Trigger.MISSED, why)
 
