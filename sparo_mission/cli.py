@@ -208,6 +208,29 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
     return asyncio.run(simulated_vehicle.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
 
 
+def cmd_survey(args: argparse.Namespace) -> int:
+    from sparo_mission.mission import load
+    from sparo_mission.survey.command import SurveyOptions, SurveyRefused, options_problem, survey
+    from sparo_mission.vehicle.serial_device import serial_device_problem
+
+    opts = SurveyOptions(window_s=args.window_s, max_spread_m=args.max_spread, max_speed_m_s=args.max_speed,
+                         below_m=args.below, write=not args.dry)
+    problem = options_problem(opts)          # argument errors first: nothing is connected
+    if problem:
+        raise _invalid([problem])
+    mission = load(args.mission)
+    index, _target = _pick_target(mission, args.target)
+    problem = serial_device_problem(args.connect)
+    if problem:
+        _error(problem)
+        return ExitCode.VEHICLE_UNUSABLE
+    try:
+        return asyncio.run(survey(mission, index, args.connect, opts, echo=lambda line: print(line, flush=True)))
+    except SurveyRefused as exc:
+        _error(str(exc))
+        return ExitCode.VEHICLE_UNUSABLE
+
+
 def cmd_envelope(args: argparse.Namespace) -> int:
     from sparo_mission import envelope_sweep
 
@@ -325,6 +348,24 @@ def build_parser() -> argparse.ArgumentParser:
                         "navigation; --vehicle sim only)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     p.set_defaults(func=cmd_dry_run)
+
+    p = sub.add_parser("survey", help="measure a target's anchor with the vehicle's gripper tip and write it "
+                                      "into the mission file (reads only: never arms, never sends a setpoint)")
+    p.add_argument("mission", help="mission YAML to write the anchor into")
+    p.add_argument("--target", required=True, metavar="NAME|INDEX", help="the target whose anchor_m is measured")
+    p.add_argument("--connect", required=True, metavar="URL", help="MAVSDK URL, e.g. serial:///dev/ttyACM0:921600")
+    p.add_argument("--window-s", type=float, default=3.0, metavar="S",
+                   help="sampling window: the tip is averaged over S seconds of telemetry (default 3)")
+    p.add_argument("--max-spread", type=float, metavar="M",
+                   help="refuse (exit 3) a reading whose tip strays more than M from its mean "
+                        "(default: the mission's perch.position_tolerance_m)")
+    p.add_argument("--max-speed", type=float, default=0.10, metavar="M_S",
+                   help="refuse (exit 3) a reading in which the vehicle moves faster than M_S (default 0.10)")
+    p.add_argument("--below", type=float, default=0.0, metavar="M",
+                   help="the tip is M metres straight below the target's underside (hovering under it); "
+                        "default 0: touching it")
+    p.add_argument("--dry", "--print", action="store_true", help="show the reading and the anchor, write nothing")
+    p.set_defaults(func=cmd_survey)
 
     p = sub.add_parser("abort", help="abort the running mission (safe reaction for its current state)")
     p.set_defaults(func=cmd_abort)

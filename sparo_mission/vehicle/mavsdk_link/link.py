@@ -43,6 +43,7 @@ from sparo_mission.mission.config import Mission, PerchSettings, SafetySettings,
 from sparo_mission.tasks import cancel_and_wait
 from sparo_mission.types import PreflightCheck, PreflightReport, Setpoint, VehicleState
 from sparo_mission.vehicle import mavlink_encoding as wire
+from sparo_mission.vehicle import position_source
 from sparo_mission.vehicle.mavsdk_link import readiness
 from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 from sparo_mission.vehicle.mavsdk_link.parameters import ParameterStore
@@ -476,6 +477,14 @@ class MavsdkLink:
             report.checks.append(readiness.position_check(self.telemetry.position_report(),
                                                           self.position_tolerance_m))
         return report
+
+    async def position_verdict(self) -> position_source.Verdict:
+        """The position gate without a whole preflight (a survey only reads): EK3_SRC1_POSXY/POSZ
+        read alone, the gate armed for every later VehicleState, the newest reports judged."""
+        await self.parameters.read(("EK3_SRC1_POSXY", "EK3_SRC1_POSZ"))
+        self.telemetry.position_sources = readiness.position_sources(self.params)
+        self.telemetry.position_tolerance_m = self.position_tolerance_m
+        return position_source.assess(self.telemetry.position_report(), self.position_tolerance_m)
 
     async def configure_parameters(self) -> list[str]:
         """Set every required parameter preflight finds wrong to its shipped value. Only when the

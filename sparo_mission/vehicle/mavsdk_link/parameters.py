@@ -65,6 +65,16 @@ class ParameterStore:
         self.thrust_hover_norm = _hover_norm(self.params.get("MOT_THST_HOVER"))
         return self.params
 
+    async def read(self, names: tuple[str, ...]) -> dict[str, float]:
+        """Read just these parameters, one by one (a survey needs two, not the ~1,300 of a full list).
+        A name the vehicle does not have is left out."""
+        for name in names:
+            value, is_int = await self._get(name)
+            if value is not None:
+                self.params[name] = value
+                self._is_int[name] = is_int
+        return {name: self.params[name] for name in names if name in self.params}
+
     async def _read_one_by_one(self) -> None:
         names = (*required_params.names_to_read(self.sysid), "MOT_THST_HOVER")
         for name in names:
