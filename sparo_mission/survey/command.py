@@ -31,7 +31,9 @@ from sparo_mission.types import ExitCode
 
 Echo = Callable[[str], None]
 
-TELEMETRY_TIMEOUT_S = 15.0     # after connecting: local position, attitude and home must arrive by then
+# after connecting: local position, attitude and home must arrive by then (ArduCopter sets home once
+# its EKF has an origin: ~40 s after boot)
+TELEMETRY_TIMEOUT_S = 90.0
 REPORTS_SETTLE_S = 1.0         # EKF_STATUS_REPORT and GPS_RAW_INT come at 5 Hz: a few before judging
 POLL_S = 0.005                 # the window looks for a new LOCAL_POSITION_NED sample this often
 # The survey's own MAVLink system id, never the mission's safety.gcs_sysid: ArduCopter's GCS failsafe
@@ -87,7 +89,7 @@ async def survey(mission: Mission, target_index: int, url: str, opts: SurveyOpti
                     "tip_offset_m": list(mission.gripper.tip_offset_m), "radius_m": target.diameter_m / 2.0,
                     "below_m": opts.below_m, "previous_anchor_m": list(target.anchor_m)}
     try:
-        reading, context = await _measure(mission, url, opts, max_spread_m, port)
+        reading, context = await _measure(mission, url, opts, port, echo)
     except SurveyRefused as exc:
         _append(record, outcome="refused", reason=str(exc))
         raise
@@ -144,7 +146,7 @@ def _report(echo: Echo, target, reading: rd.Reading, max_spread_m: float, contex
          f"{reading.max_deviation_m:.3f} m (limit {max_spread_m:.3f} m), fastest {reading.max_speed_m_s:.3f} m/s")
 
 
-async def _measure(mission: Mission, url: str, opts: SurveyOptions, max_spread_m: float, port):
+async def _measure(mission: Mission, url: str, opts: SurveyOptions, port, echo: Echo):
     """(reading, context for the record). Raises SurveyRefused with one line."""
     from sparo_mission.vehicle.port import VehicleError
 
@@ -158,7 +160,7 @@ async def _measure(mission: Mission, url: str, opts: SurveyOptions, max_spread_m
     try:
         if own:
             await port.connect(url, opts.connect_timeout_s)
-        await _wait_for_telemetry(port)
+        await _wait_for_telemetry(port, echo)
         await asyncio.sleep(REPORTS_SETTLE_S)
         verdict = await port.position_verdict()
         if not verdict.ok:
@@ -182,10 +184,13 @@ async def _measure(mission: Mission, url: str, opts: SurveyOptions, max_spread_m
             await port.close()
 
 
-async def _wait_for_telemetry(port) -> None:
-    """Local position, attitude and home: without home the frame is not the flight's."""
+async def _wait_for_telemetry(port, echo: Echo) -> None:
+    """Local position, attitude and home: without home the frame is not the flight's. Says what it
+    waits for whenever that changes."""
     tel = port.telemetry
-    deadline = time.monotonic() + TELEMETRY_TIMEOUT_S
+    t0 = time.monotonic()
+    deadline = t0 + TELEMETRY_TIMEOUT_S
+    said: list[str] = []
     while True:
         missing = [what for what, ok in (("LOCAL_POSITION_NED (no position estimate)", tel.p_ned is not None),
                                          ("ATTITUDE_QUATERNION", tel.q_ned_frd is not None),
@@ -193,6 +198,9 @@ async def _wait_for_telemetry(port) -> None:
                    if not ok]
         if not missing:
             return
+        if missing != said and time.monotonic() > t0 + 2.0:    # a vehicle that is ready says nothing
+            echo(f"waiting for: {', '.join(missing)}")
+            said = missing
         if time.monotonic() > deadline:
             raise SurveyRefused(f"survey refused: no {', '.join(missing)} from the autopilot within "
                                 f"{TELEMETRY_TIMEOUT_S:.0f} s")
