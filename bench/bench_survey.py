@@ -79,9 +79,10 @@ def measure(vehicle: str, repeats: int, window_s: float) -> dict:
                                        "--connect", url, "--window-s", str(window_s), "--dry"],
                                       capture_output=True, text=True, timeout=200)
                 codes.append(done.returncode)
+                tip = [line.strip() for line in done.stdout.splitlines() if line.strip().startswith("tip ")]
+                last_error = (done.stderr.strip().splitlines() or [""])[-1]
                 print(f"{vehicle} {i + 1}/{repeats}: exit {done.returncode} "
-                      f"{(done.stdout.splitlines() or [''])[2 if done.returncode == 0 else 0][:110]}"
-                      + ("" if done.returncode == 0 else f" {done.stderr.strip().splitlines()[-1]}"), flush=True)
+                      + (tip[0][:110] if tip and done.returncode == 0 else last_error), flush=True)
         finally:
             _stop(proc)
         records = [json.loads(line) for line in (run_dir / "branch.survey.jsonl").read_text().splitlines()]
