@@ -17,7 +17,6 @@ import asyncio
 import dataclasses
 import json
 import math
-import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -188,7 +187,8 @@ async def _wait_for_telemetry(port, echo: Echo) -> None:
     """Local position, attitude and home: without home the frame is not the flight's. Says what it
     waits for whenever that changes."""
     tel = port.telemetry
-    t0 = time.monotonic()
+    clock = asyncio.get_running_loop().time
+    t0 = clock()
     deadline = t0 + TELEMETRY_TIMEOUT_S
     said: list[str] = []
     while True:
@@ -198,10 +198,10 @@ async def _wait_for_telemetry(port, echo: Echo) -> None:
                    if not ok]
         if not missing:
             return
-        if missing != said and time.monotonic() > t0 + 2.0:    # a vehicle that is ready says nothing
+        if missing != said and clock() > t0 + 2.0:    # a vehicle that is ready says nothing
             echo(f"waiting for: {', '.join(missing)}")
             said = missing
-        if time.monotonic() > deadline:
+        if clock() > deadline:
             raise SurveyRefused(f"survey refused: no {', '.join(missing)} from the autopilot within "
                                 f"{TELEMETRY_TIMEOUT_S:.0f} s")
         await asyncio.sleep(0.05)
@@ -212,8 +212,9 @@ async def _sample(port, window_s: float) -> list[rd.Sample]:
     position estimate that degrades during the window refuses the survey."""
     samples: list[rd.Sample] = []
     last_stamp = None
-    t_end = time.monotonic() + window_s
-    while time.monotonic() < t_end:
+    clock = asyncio.get_running_loop().time     # time.monotonic() in the field, the tests' own in tests
+    t_end = clock() + window_s
+    while clock() < t_end:
         state = port.state
         if not state.link_ok:
             raise SurveyRefused(f"survey refused: link lost ({state.link_age_s:.1f} s without a message)")

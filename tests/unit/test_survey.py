@@ -140,3 +140,112 @@ def test_write_keeps_a_backup_and_refuses_an_anchor_that_makes_the_mission_inval
         write_anchor(path, 0, (0.0, 0.0, 0.2))      # the tip on the ground: under the minimum height
     assert path.read_text() == written and backup.read_text() == original
     assert not list(tmp_path.glob(".*survey-tmp"))
+
+
+# -- the command's flow over a fake link (the edge): what is written, shown, refused and recorded ----
+class _FakeLink:
+    """What `survey` reads of the MAVSDK link: telemetry fields, the position verdict, the state.
+    The vehicle sits at `p_m` with a seeded jitter (one new sample every 20 ms of loop time)."""
+
+    def __init__(self, p_m, q=LEVEL, jitter_m=0.0, v=(0.0, 0.0, 0.0), verdict_ok=True, problem_after_s=None):
+        import asyncio
+        from types import SimpleNamespace
+
+        from sparo_mission.vehicle.position_source import Verdict
+
+        self._loop = asyncio.get_running_loop()
+        self._t0 = self._loop.time()
+        self._rng = random.Random(3)
+        self._p, self._q, self._jitter, self._v = p_m, q, jitter_m, v
+        self._problem_after_s = problem_after_s
+        self.target_sysid = 1
+        self.telemetry = SimpleNamespace(p_ned=(0.0, 0.0, 0.0), q_ned_frd=(1.0, 0.0, 0.0, 0.0), home_seen=True,
+                                         home_ned=(0.0, 0.0, 0.0))
+        line = "position source GPS (EK3_SRC1_POSXY 3): fix RTK fixed, h_acc 0.010 m, v_acc 0.015 m"
+        self._verdict = Verdict(verdict_ok, "GPS (EK3_SRC1_POSXY 3)", 0.01 if verdict_ok else 1.5,
+                                line if verdict_ok else line.replace("0.010", "1.500") + ": coarse")
+
+    async def position_verdict(self):
+        return self._verdict
+
+    @property
+    def state(self):
+        from sparo_mission.types import VehicleState
+
+        t = self._loop.time() - self._t0
+        tick = int(t / 0.02)
+        rng = random.Random(tick)
+        p = tuple(c + rng.gauss(0.0, self._jitter) for c in self._p)
+        problem = ("position source GPS: fix lost" if self._problem_after_s is not None
+                   and t > self._problem_after_s else None)
+        return VehicleState(stamp_s=tick * 0.02, p_m=p, v_m_s=self._v, q=self._q, link_ok=True, home_set=True,
+                            position_problem=problem)
+
+
+@pytest.fixture
+def branch(tmp_path, missions_dir):
+    path = tmp_path / "branch.yaml"
+    path.write_text((missions_dir / "branch.yaml").read_text())
+    return path
+
+
+async def _survey(path, link_kwargs, **opts):
+    from sparo_mission.survey.command import survey
+
+    lines: list[str] = []
+    code = await survey(load(path), 0, "udpin://fake", SurveyOptions(**opts), echo=lines.append,
+                        port=_FakeLink(**link_kwargs))
+    return code, lines
+
+
+def _records(path):
+    import json
+
+    return [json.loads(x) for x in (path.parent / "branch.survey.jsonl").read_text().splitlines()]
+
+
+async def test_a_still_tip_is_written_as_the_axis_point_and_recorded(branch):
+    code, lines = await _survey(branch, {"p_m": (2.013, 0.488, 2.31), "jitter_m": 0.002})
+    assert code == 0
+    anchor = load(branch).targets[0].anchor_m
+    # the tip 0.18 m above the vehicle, the axis of the 4 cm branch 0.02 m above the tip
+    assert anchor == pytest.approx((2.013, 0.488, 2.51), abs=0.001)
+    [record] = _records(branch)
+    assert record["outcome"] == "written" and record["n"] >= 140 and record["anchor_m"] == list(anchor)
+    assert record["previous_anchor_m"] == [2.0, 0.5, 2.5] and record["backup"].endswith("branch.yaml.bak")
+    assert any(line.startswith("  written: targets[0].anchor_m") for line in lines)
+
+
+async def test_dry_shows_without_writing_and_below_lifts_the_anchor(branch):
+    before = branch.read_text()
+    code, lines = await _survey(branch, {"p_m": (2.0, 0.5, 1.8)}, write=False, below_m=0.5)
+    assert code == 0 and branch.read_text() == before and not (branch.parent / "branch.yaml.bak").exists()
+    assert "  anchor  [2.000, 0.500, 2.500] m = tip + 0.520 m up (radius 0.020 m + below 0.500 m)" in lines
+    assert _records(branch)[0]["outcome"] == "shown"
+
+
+@pytest.mark.parametrize("link, words", [
+    ({"p_m": (2.0, 0.5, 2.3), "jitter_m": 0.01}, "the tip moved 0.0"),
+    ({"p_m": (2.0, 0.5, 2.3), "v": (0.0, 0.3, 0.0)}, "the vehicle is moving: 0.300 m/s"),
+    ({"p_m": (2.0, 0.5, 2.3), "verdict_ok": False}, "survey refused: position source GPS (EK3_SRC1_POSXY 3): "
+                                                    "fix RTK fixed, h_acc 1.500 m"),
+    ({"p_m": (2.0, 0.5, 2.3), "problem_after_s": 1.0}, "during the window: position source GPS: fix lost"),
+])
+async def test_a_reading_that_cannot_be_an_anchor_is_refused_and_nothing_written(branch, link, words):
+    from sparo_mission.survey.command import SurveyRefused
+
+    before = branch.read_text()
+    with pytest.raises(SurveyRefused) as refused:
+        await _survey(branch, link)
+    assert words in str(refused.value)
+    assert branch.read_text() == before and not (branch.parent / "branch.yaml.bak").exists()
+    [record] = _records(branch)
+    assert record["outcome"] == "refused" and words.replace("survey refused: ", "") in record["reason"]
+
+
+async def test_an_anchor_the_mission_rejects_is_invalid_input_and_not_written(branch):
+    before = branch.read_text()
+    with pytest.raises(MissionError, match=r"too low.*; the surveyed anchor was not written"):
+        await _survey(branch, {"p_m": (0.0, 0.0, 0.0)})       # the vehicle on the ground at home
+    assert branch.read_text() == before
+    assert _records(branch)[0]["outcome"] == "not written"
