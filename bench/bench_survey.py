@@ -12,8 +12,10 @@ scale, as ArduCopter 4.8's EKF3 over our physics), `sim-truth` sparo-sim flying 
 it; the figures come from the records it appends to MISSION.survey.jsonl.
 
 Writes bench/results/survey.json and bench/results/survey.md: per vehicle, the spread of the N
-surveyed tips (std and max - min per axis, the largest distance from their mean) and the spread
-within each survey's window (max deviation, median over the N).
+surveyed tips (std and max - min per axis, the largest distance from their mean), the spread
+within each survey's window (max deviation, median over the N) and, on sparo-sim, each surveyed
+tip's distance from the true tip of its window (the truth channel; a bench script may read it,
+the application never does).
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -35,12 +38,14 @@ RESULTS = ROOT / "bench" / "results"
 BIN = Path(sys.executable).parent
 ARDUCOPTER_INSTANCE = 11
 SIM_PORT = 14797
+TRUTH_PORT = 14798
 
 
 def _start(vehicle: str, mission: Path, run_dir: Path) -> tuple[subprocess.Popen, str]:
     log = open(run_dir / f"{vehicle}.log", "wb")
     if vehicle in ("sim", "sim-truth"):
-        cmd = [str(BIN / "sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{SIM_PORT}", "--ekf-ready-s", "1"]
+        cmd = [str(BIN / "sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{SIM_PORT}", "--ekf-ready-s", "1",
+               "--truth-port", str(TRUTH_PORT)]
         cmd += ["--estimate-error", "0"] if vehicle == "sim-truth" else []
         return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True), \
             f"udpin://127.0.0.1:{SIM_PORT}"
@@ -66,18 +71,58 @@ def _stop(proc: subprocess.Popen) -> None:
             pass
 
 
+class _TruthTip:
+    """sparo-sim's true tip, polled at 20 Hz while a survey runs (None for ArduCopter SITL)."""
+
+    def __init__(self, vehicle: str):
+        self.samples: list[tuple[float, list[float]]] = []
+        self._stop = threading.Event()
+        self._thread = None
+        if vehicle in ("sim", "sim-truth"):
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        from sparo_sim.truth import TruthClient
+
+        client = TruthClient(TRUTH_PORT, timeout_s=0.5, retries=1)
+        try:
+            while not self._stop.wait(0.05):
+                try:
+                    north, east, down = client.state()["tip_pos_ned_m"]
+                except Exception:  # noqa: BLE001 - a missed truth sample is no error
+                    continue
+                self.samples.append((time.monotonic(), [east, north, -down]))
+        finally:
+            client.close()
+
+    def stop(self, window_s: float) -> list[float] | None:
+        """The mean true tip over the survey's window: the last `window_s` before it closed its link."""
+        if self._thread is None:
+            return None
+        self._stop.set()
+        self._thread.join()
+        if not self.samples:
+            return None
+        t_end = self.samples[-1][0] - 0.3
+        window = [tip for t, tip in self.samples if t_end - window_s < t <= t_end] or [self.samples[-1][1]]
+        return [statistics.fmean(tip[i] for tip in window) for i in range(3)]
+
+
 def measure(vehicle: str, repeats: int, window_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-survey-") as tmp:
         run_dir = Path(tmp)
         mission = run_dir / "branch.yaml"
         shutil.copy(ROOT / "missions" / "branch.yaml", mission)
         proc, url = _start(vehicle, mission, run_dir)
-        codes, t0 = [], time.monotonic()
+        codes, true_tips, t0 = [], [], time.monotonic()
         try:
             for i in range(repeats):
+                truth = _TruthTip(vehicle)
                 done = subprocess.run([str(BIN / "sparo-mission"), "survey", str(mission), "--target", "branch-1",
                                        "--connect", url, "--window-s", str(window_s), "--dry"],
                                       capture_output=True, text=True, timeout=200)
+                true_tips.append(truth.stop(window_s))
                 codes.append(done.returncode)
                 tip = [line.strip() for line in done.stdout.splitlines() if line.strip().startswith("tip ")]
                 last_error = (done.stderr.strip().splitlines() or [""])[-1]
@@ -86,8 +131,11 @@ def measure(vehicle: str, repeats: int, window_s: float) -> dict:
         finally:
             _stop(proc)
         records = [json.loads(line) for line in (run_dir / "branch.survey.jsonl").read_text().splitlines()]
-    shown = [r for r in records if r["outcome"] == "shown"]
+    # each record with the true tip (sparo-sim's physics, home = the origin before arming) of its window
+    paired = [(r, true) for r, true in zip(records, true_tips) if r["outcome"] == "shown"]
+    shown = [r for r, _ in paired]
     tips = [r["tip_m"] for r in shown]
+    errors = [math.dist(r["tip_m"], true) for r, true in paired if true is not None]
     result = {"vehicle": vehicle, "repeats": repeats, "window_s": window_s, "exit_codes": codes,
               "refused": [r["reason"] for r in records if r["outcome"] == "refused"],
               "minutes": round((time.monotonic() - t0) / 60.0, 1)}
@@ -103,6 +151,9 @@ def measure(vehicle: str, repeats: int, window_s: float) -> dict:
             window_std_median_m=[round(statistics.median(r["std_m"][i] for r in shown), 4) for i in range(3)],
             rate_hz_median=statistics.median(r["rate_hz"] for r in shown),
         )
+    if errors:
+        result.update(error_to_truth_median_m=round(statistics.median(errors), 4),
+                      error_to_truth_max_m=round(max(errors), 4))
     return result
 
 
@@ -112,18 +163,23 @@ def _markdown(results: list[dict]) -> str:
              "still, disarmed on the ground, branch.yaml's tip offset (0, 0, 0.18) m. Between surveys: how far "
              "the surveyed tips are apart. Within a survey: how far its samples' tips stray from their mean.", "",
              "| vehicle | surveys | window | tip std between surveys x / y / z [mm] | range x / y / z [mm] | "
-             "largest from mean [mm] | in-window max deviation, median [mm] | refused |",
-             "|---|---|---|---|---|---|---|---|"]
+             "largest from mean [mm] | in-window max deviation, median [mm] | error to the true tip, "
+             "median / max [mm] | refused |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         if "tip_std_m" not in r:
-            lines.append(f"| {r['vehicle']} | {r.get('surveys', 0)} | {r['window_s']:g} s | - | - | - | - | "
+            lines.append(f"| {r['vehicle']} | {r.get('surveys', 0)} | {r['window_s']:g} s | - | - | - | - | - | "
                          f"{len(r['refused'])} |")
             continue
         mm = lambda v: " / ".join(f"{1000 * c:.1f}" for c in v)  # noqa: E731
+        truth = (f"{1000 * r['error_to_truth_median_m']:.1f} / {1000 * r['error_to_truth_max_m']:.1f}"
+                 if "error_to_truth_median_m" in r else "- (no truth)")
         lines.append(f"| {r['vehicle']} | {r['surveys']} | {r['window_s']:g} s | {mm(r['tip_std_m'])} | "
                      f"{mm(r['tip_range_m'])} | {1000 * r['tip_max_from_mean_m']:.1f} | "
-                     f"{1000 * r['window_max_deviation_median_m']:.1f} | {len(r['refused'])} |")
-    lines += ["", "sim: sparo-sim's estimate error (3 cm RMS, 3 s time scale, as ArduCopter's EKF3 over our "
+                     f"{1000 * r['window_max_deviation_median_m']:.1f} | {truth} | {len(r['refused'])} |")
+    lines += ["", "The error to the true tip (sparo-sim's physics over the same window) is what an anchor is off "
+              "by in the world; the spread between surveys is only how well it repeats.", "",
+              "sim: sparo-sim's estimate error (3 cm RMS, 3 s time scale, as ArduCopter's EKF3 over our "
               "physics); sim-truth: sparo-sim on its truth (the method's floor); arducopter: ArduCopter SITL "
               "4.8's own physics and EKF3 with a 1 cm GPS.", ""]
     return "\n".join(lines)
