@@ -1,12 +1,14 @@
 """Repeatability of `sparo-mission survey` (a script, not a test): N surveys in a row of a vehicle
-standing still, disarmed on the ground, and how much their results differ.
+standing still, disarmed on the ground, or hovering, and how much their results differ.
 
-    .venv/bin/python bench/bench_survey.py [--repeats 10] [--window-s 3] [--only sim,sim-truth,arducopter]
+    .venv/bin/python bench/bench_survey.py [--repeats 10] [--window-s 3] [--only sim,sim-hover,arducopter]
     ARDUCOPTER=/path/to/arducopter .venv/bin/python bench/bench_survey.py --only arducopter
 
 Vehicles: `sim` is sparo-sim with its default estimate error (3 cm RMS wandering with a 3 s time
 scale, as ArduCopter 4.8's EKF3 over our physics), `sim-truth` sparo-sim flying on the truth
-(--estimate-error 0: the floor of the method), `arducopter` ArduCopter SITL's own physics and EKF3
+(--estimate-error 0: the floor of the method), `sim-hover` and `sim-hover-wind` sparo-sim (with its
+estimate error) hovering in GUIDED under the branch, held there by a pymavlink ground station on its
+second channel, in still air and in 3 m/s with gusts, `arducopter` ArduCopter SITL's own physics and EKF3
 (sitl/run_arducopter.sh, RTK-like GPS at 1 cm, instance 11). Every survey is a separate
 `sparo-mission survey MISSION --target branch-1 --connect URL --dry` process, as an operator runs
 it; the figures come from the records it appends to MISSION.survey.jsonl.
@@ -39,16 +41,26 @@ BIN = Path(sys.executable).parent
 ARDUCOPTER_INSTANCE = 11
 SIM_PORT = 14797
 TRUTH_PORT = 14798
+GCS_PORT = 14799
+HOVER_ENU_M = (1.0, -0.5, 1.9)      # the hover point of sim-hover*: the tip 0.6 m under branch.yaml's branch
+SIM_VEHICLES = {                      # sparo-sim's extra arguments per vehicle name
+    "sim": [], "sim-truth": ["--estimate-error", "0"], "sim-hover": [],
+    "sim-hover-wind": ["--wind", "2.1,2.1,0", "--gust", "0.3,2"],
+}
+VEHICLES = (*SIM_VEHICLES, "arducopter")
 
 
 def _start(vehicle: str, mission: Path, run_dir: Path) -> tuple[subprocess.Popen, str]:
     log = open(run_dir / f"{vehicle}.log", "wb")
-    if vehicle in ("sim", "sim-truth"):
+    if vehicle in SIM_VEHICLES:
         cmd = [str(BIN / "sparo-sim"), str(mission), "--udp-out", f"127.0.0.1:{SIM_PORT}", "--ekf-ready-s", "1",
-               "--truth-port", str(TRUTH_PORT)]
-        cmd += ["--estimate-error", "0"] if vehicle == "sim-truth" else []
-        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True), \
-            f"udpin://127.0.0.1:{SIM_PORT}"
+               "--truth-port", str(TRUTH_PORT), *SIM_VEHICLES[vehicle]]
+        hover = vehicle.startswith("sim-hover")
+        cmd += ["--gcs", f"127.0.0.1:{GCS_PORT}"] if hover else []
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        if hover:
+            _take_off_and_hover(HOVER_ENU_M)
+        return proc, f"udpin://127.0.0.1:{SIM_PORT}"
     binary = os.environ.get("ARDUCOPTER")
     if not binary:
         raise SystemExit("arducopter: set $ARDUCOPTER to an ArduCopter SITL binary")
@@ -57,6 +69,32 @@ def _start(vehicle: str, mission: Path, run_dir: Path) -> tuple[subprocess.Popen
     env = {**os.environ, "SPARO_SITL_RUN_DIR": str(run_dir / "sitl")}
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, env=env), \
         f"udpin://127.0.0.1:{14550 + 10 * ARDUCOPTER_INSTANCE}"
+
+
+def _take_off_and_hover(enu_m) -> None:
+    """A ground station on sparo-sim's second channel (as a pilot would, the survey never flies):
+    GUIDED, arm, take off, hold at `enu_m` with the nose north-east. It stays there (a GUIDED
+    position target has no timeout, and neither the GCS nor the survey is the failsafe's sysid)."""
+    import sparo_sim._mavlink  # noqa: F401  (MAVLINK20 before pymavlink's mavutil loads)
+    from pymavlink import mavutil
+
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{GCS_PORT}", source_system=255, dialect="ardupilotmega")
+    try:
+        gcs.wait_heartbeat(timeout=20.0)
+        time.sleep(2.0)                                     # the estimator is ready after 1 s
+        gcs.mav.command_long_send(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)      # DO_SET_MODE GUIDED
+        time.sleep(0.5)
+        gcs.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)      # arm
+        time.sleep(3.0)
+        gcs.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 1.5)     # take off to 1.5 m
+        time.sleep(6.0)
+        east, north, up = enu_m
+        for _ in range(80):
+            gcs.mav.set_position_target_local_ned_send(0, 1, 1, 1, 0b100111111000, north, east, -up,
+                                                       0, 0, 0, 0, 0, 0, math.radians(45.0), 0)
+            time.sleep(0.1)
+    finally:
+        gcs.close()
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -78,7 +116,7 @@ class _TruthTip:
         self.samples: list[tuple[float, list[float]]] = []
         self._stop = threading.Event()
         self._thread = None
-        if vehicle in ("sim", "sim-truth"):
+        if vehicle in SIM_VEHICLES:
             self._thread = threading.Thread(target=self._run, daemon=True)
             self._thread.start()
 
@@ -131,11 +169,14 @@ def measure(vehicle: str, repeats: int, window_s: float) -> dict:
         finally:
             _stop(proc)
         records = [json.loads(line) for line in (run_dir / "branch.survey.jsonl").read_text().splitlines()]
-    # each record with the true tip (sparo-sim's physics, home = the origin before arming) of its window
+    # each record with the true tip (sparo-sim's physics, from the EKF origin) of its window, in the
+    # survey's frame: from home, which the vehicle's HOME_POSITION places (it moves where it arms)
     paired = [(r, true) for r, true in zip(records, true_tips) if r["outcome"] == "shown"]
     shown = [r for r, _ in paired]
     tips = [r["tip_m"] for r in shown]
-    errors = [math.dist(r["tip_m"], true) for r, true in paired if true is not None]
+    errors = [math.dist(r["tip_m"], [true[0] - r["home_ned_m"][1], true[1] - r["home_ned_m"][0],
+                                     true[2] + r["home_ned_m"][2]])
+              for r, true in paired if true is not None]
     result = {"vehicle": vehicle, "repeats": repeats, "window_s": window_s, "exit_codes": codes,
               "refused": [r["reason"] for r in records if r["outcome"] == "refused"],
               "minutes": round((time.monotonic() - t0) / 60.0, 1)}
@@ -160,7 +201,8 @@ def measure(vehicle: str, repeats: int, window_s: float) -> dict:
 def _markdown(results: list[dict]) -> str:
     lines = ["# Survey repeatability (`bench/bench_survey.py`)", "",
              "N surveys in a row (`sparo-mission survey --dry`, each its own process) of a vehicle standing "
-             "still, disarmed on the ground, branch.yaml's tip offset (0, 0, 0.18) m. Between surveys: how far "
+             "still, disarmed on the ground (sim-hover*: hovering in GUIDED, held there by a ground station), "
+             "branch.yaml's tip offset (0, 0, 0.18) m. Between surveys: how far "
              "the surveyed tips are apart. Within a survey: how far its samples' tips stray from their mean.", "",
              "| vehicle | surveys | window | tip std between surveys x / y / z [mm] | range x / y / z [mm] | "
              "largest from mean [mm] | in-window max deviation, median [mm] | error to the true tip, "
@@ -180,7 +222,9 @@ def _markdown(results: list[dict]) -> str:
     lines += ["", "The error to the true tip (sparo-sim's physics over the same window) is what an anchor is off "
               "by in the world; the spread between surveys is only how well it repeats.", "",
               "sim: sparo-sim's estimate error (3 cm RMS, 3 s time scale, as ArduCopter's EKF3 over our "
-              "physics); sim-truth: sparo-sim on its truth (the method's floor); arducopter: ArduCopter SITL "
+              "physics); sim-truth: sparo-sim on its truth (the method's floor); sim-hover: sparo-sim hovering at "
+              "(1.0, -0.5, 1.9) m, nose north-east, still air; sim-hover-wind: the same in 3 m/s from the south-west "
+              "with 0.3 m/s gusts; arducopter: ArduCopter SITL "
               "4.8's own physics and EKF3 with a 1 cm GPS.", ""]
     return "\n".join(lines)
 
@@ -189,14 +233,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--window-s", type=float, default=3.0)
-    ap.add_argument("--only", default="sim,sim-truth,arducopter")
+    ap.add_argument("--only", default=",".join(VEHICLES))
     args = ap.parse_args()
     results = [measure(v, args.repeats, args.window_s) for v in args.only.split(",")]
     RESULTS.mkdir(exist_ok=True)
     out_json = RESULTS / "survey.json"
     old = {r["vehicle"]: r for r in json.loads(out_json.read_text())} if out_json.exists() else {}
     old.update({r["vehicle"]: r for r in results})
-    merged = [old[k] for k in ("sim", "sim-truth", "arducopter") if k in old]
+    merged = [old[k] for k in VEHICLES if k in old]
     out_json.write_text(json.dumps(merged, indent=2) + "\n")
     (RESULTS / "survey.md").write_text(_markdown(merged))
     print(_markdown(merged))
