@@ -164,8 +164,24 @@ def _flight_mission(args: argparse.Namespace) -> Mission:
     return mission
 
 
+def _rehearsal(args: argparse.Namespace, mission: Mission):
+    """`--rehearse [--target NAME]`: the Rehearsal to fly, or None. Raises MissionError (exit 2)."""
+    if not args.rehearse:
+        if args.target is not None:
+            raise _invalid(["--target: only with --rehearse (a mission perches on its targets in order)"])
+        return None
+    from sparo_mission import rehearsal
+
+    only = None if args.target is None else _pick_target(mission, args.target)[0]
+    problems = rehearsal.mission_problems(mission, [only] if only is not None else list(range(len(mission.targets))))
+    if problems:
+        raise _invalid(problems)
+    return rehearsal.Rehearsal(only_target=only)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     mission = _flight_mission(args)
+    rehearse = _rehearsal(args, mission)
     from sparo_mission import flight
     from sparo_mission.vehicle.serial_device import serial_device_problem
 
@@ -174,8 +190,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         _error(problem)
         return ExitCode.VEHICLE_UNUSABLE
 
+    extra = {"rehearsal": rehearse} if rehearse is not None else {}
     return asyncio.run(flight.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
-                                          configure_parameters=args.configure_params))
+                                          configure_parameters=args.configure_params, **extra))
 
 
 def dry_run_options(args: argparse.Namespace) -> dict:
@@ -203,8 +220,11 @@ def dry_run_options(args: argparse.Namespace) -> dict:
 def cmd_dry_run(args: argparse.Namespace) -> int:
     opts = dry_run_options(args)        # argument errors first: nothing is started
     mission = _flight_mission(args)
+    rehearse = _rehearsal(args, mission)
     from sparo_mission import simulated_vehicle
 
+    if rehearse is not None:          # only when asked: the keywords stay as they were without it
+        opts["rehearsal"] = rehearse
     return asyncio.run(simulated_vehicle.dry_run(mission, Path(args.log_dir or default_log_dir()), **opts))
 
 
@@ -268,6 +288,14 @@ def cmd_graph(args: argparse.Namespace) -> int:
     return main_graph(args.out)
 
 
+def _rehearse_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rehearse", action="store_true",
+                   help="a rehearsal: fly each approach to perch.rehearsal_clearance_m below the target, no "
+                        "contact; the tracking at the closest point against the plan, with a verdict (would "
+                        "perch / would miss, by how much); then retreat and land")
+    p.add_argument("--target", metavar="NAME|INDEX", help="with --rehearse: that target only (default: each in order)")
+
+
 def _envelope_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envelope", metavar="FILE",
                    help="measured perching envelope (default: the packaged one; sparo-mission envelope writes one)")
@@ -323,6 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="set the vehicle's parameters that differ from what sparo-mission requires "
                         "(default: a difference fails preflight, exit 3, naming each parameter)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
+    _rehearse_options(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim), "
@@ -347,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the default), gps (a plain 1.5 m fix: preflight refuses it, exit 3), extnav (external "
                         "navigation; --vehicle sim only)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
+    _rehearse_options(p)
     p.set_defaults(func=cmd_dry_run)
 
     p = sub.add_parser("survey", help="measure a target's anchor with the vehicle's gripper tip and write it "

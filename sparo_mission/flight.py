@@ -65,13 +65,14 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                       port: Any = None, planner: Any = None, echo: Echo | None = print_line,
                       control: bool = True, handle_signals: bool = True,
                       connect_timeout_s: float = 30.0, configure_parameters: bool = False,
-                      on_executor: Callable[[Any], None] | None = None) -> ExitCode:
+                      on_executor: Callable[[Any], None] | None = None, rehearsal: Any = None) -> ExitCode:
     """Fly `mission` over the vehicle at `connect_url`; writes flight.jsonl, summary.json,
     flight.tlog (own link only) and report.png/.html to `log_dir`. Returns the exit code of
     docs/conventions.md. Phases and events are shown by the live status view (stdout by default, else
     through `echo`). `configure_parameters`: set the vehicle's required parameters instead of
     failing preflight on a mismatch (dry runs; `run --configure-params`). `on_executor` (tests)
-    gets the Executor before it runs."""
+    gets the Executor before it runs. `rehearsal` (sparo_mission.rehearsal.Rehearsal): fly a
+    rehearsal instead of the perch (`--rehearse`): the approach to below each target, no contact."""
     from sparo_mission.control.server import ControlServer
     from sparo_mission.execution.executor import Executor
     from sparo_mission.log.flightlog import FlightLog
@@ -99,7 +100,9 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
             _log_tlog(log, port, tlog_path, say)
     try:
         log.event("mission", mission=mission.name, source=mission.source, connect=connect_url,
-                  targets=[t.name for t in mission.targets], t0_monotonic_s=log.t0_s, pid=os.getpid())
+                  targets=[t.name for t in mission.targets], t0_monotonic_s=log.t0_s, pid=os.getpid(),
+                  rehearsal=None if rehearsal is None else {
+                      "clearance_m": mission.perch.rehearsal_clearance_m, "only_target": rehearsal.only_target})
         if own_planner:
             from sparo_mission.execution.planner_process import ProcessPlanner
 
@@ -112,7 +115,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                 on_status=(lambda text: say(f"{log.now_s():8.2f}  vehicle  {text}")) if say else None)
         ex = Executor(mission, port, log, planner, connect_url=connect_url,
                       connect_timeout_s=connect_timeout_s, observer=view, on_end=log_tlog,
-                      configure_parameters=configure_parameters)
+                      configure_parameters=configure_parameters, rehearsal=rehearsal)
         if control:
             server = ControlServer(on_abort=lambda: ex.request_abort("operator (control socket)"),
                                    on_status=lambda: ex.snapshot().as_dict(),
@@ -161,6 +164,13 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
     # A flight that never connected has nothing to report (flight.jsonl and summary.json say why).
     # The link's autopilot sysid stays 0 until a heartbeat was heard (and is kept after a link
     # loss); ports without it (the tests' fake vehicle) count as connected.
+    if echo and rehearsal is not None:
+        from sparo_mission.rehearsal import describe
+
+        for v in rehearsal.verdicts:
+            echo(f"rehearsal: {describe(v)}")
+        if not rehearsal.verdicts:
+            echo("rehearsal: no verdict (no approach was flown to its end)")
     if getattr(port, "target_sysid", None) == 0:
         if echo:
             echo(f"no flight report: never connected to the vehicle (why: {log_dir / 'flight.jsonl'})")
@@ -278,6 +288,7 @@ def write_summary(log_dir: Path, ex, code: int) -> None:
     summary = {
         "exit_code": int(code), "outcome": ex.data.outcome, "reason": ex.data.reason,
         "phases": ex.phases_seen, "t_open_s": ex.data.t_open_s, "contact": ex.data.contact,
+        "rehearsal": None if ex.data.rehearsal is None else ex.data.rehearsal.summary(ex.mission),
         "setpoints": {"sent": stats.sent, "skipped_ticks": stats.skipped_ticks,
                       "period_p50_s": _num(stats.period_p50_s), "period_p99_s": _num(stats.period_p99_s),
                       "max_gap_s": _num(stats.max_gap_s)},

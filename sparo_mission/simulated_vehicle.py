@@ -123,7 +123,8 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
                   sim_args: Sequence[str] = (), ekf_ready_s: float = 2.0, connect_timeout_s: float = 30.0,
                   handle_signals: bool = True, control: bool = True, vehicle: str = "sim",
                   arducopter: str | Path | None = None, sitl_script: str | Path | None = None,
-                  speedup: float | None = None, gcs: str | None = None, instance: int = 0) -> ExitCode:
+                  speedup: float | None = None, gcs: str | None = None, instance: int = 0,
+                  rehearsal=None) -> ExitCode:
     """Start the simulated ArduCopter (`sparo-sim MISSION`) on a free loopback port, fly the
     mission through MAVSDK with `flight.run_mission`, stop the simulator. Same exit codes as `run`.
     `vehicle="arducopter"`: instead, the user's ArduCopter SITL binary `arducopter` (real flight
@@ -132,7 +133,8 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     `gcs="HOST:PORT"`: the vehicle also sends its MAVLink to a ground station there (MAVProxy,
     QGroundControl listening with udpin) and obeys it: `sparo-sim --gcs`, ArduCopter's SERIAL1
     (`--serial1 udpclient:HOST:PORT`). A mode change from there is a pilot override.
-    `instance`: ArduCopter's -I N (its ports +10 N), for running beside other SITL instances."""
+    `instance`: ArduCopter's -I N (its ports +10 N), for running beside other SITL instances.
+    `rehearsal`: fly a rehearsal (`dry-run --rehearse`, see `flight.run_mission`)."""
     if not mission.source or not Path(mission.source).exists():
         if echo:
             echo("error: dry-run needs the mission as a file (the simulator reads it)")
@@ -195,7 +197,7 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
             return ExitCode.VEHICLE_UNUSABLE
         return await flight.run_mission(mission, url, log_dir, echo=echo,
                                  connect_timeout_s=connect_timeout_s, handle_signals=handle_signals,
-                                 control=control, configure_parameters=True)
+                                 control=control, configure_parameters=True, rehearsal=rehearsal)
     finally:
         await asyncio.get_running_loop().run_in_executor(None, stop_process, sim, stop_timeout_s)
         sim_log.close()

@@ -42,6 +42,7 @@ class Trigger(enum.StrEnum):
     MISSED = "missed"             # perch: no contact, or the confirm failed
     REPLAN = "replan"             # approach: the trajectory no longer starts where the vehicle is (stream held)
     RETREATED = "retreated"       # at the safe point under the anchor
+    REHEARSED = "rehearsed"       # rehearsal: held at the closest approach, the verdict logged
     NOT_OPENED = "not_opened"     # yaw_open: a guard was hit or the opening jammed
     ABORT = "abort"               # operator, low battery, the watchdog, an internal error
     OVERRIDE = "override"         # the pilot (or a GCS, a failsafe) changed the mode
@@ -57,6 +58,7 @@ class FlightPhase(enum.StrEnum):
     PREFLIGHT = "preflight"
     TAKEOFF = "takeoff"
     APPROACH = "approach"
+    REHEARSE = "rehearse"         # a rehearsal's hold at the closest approach (run --rehearse)
     PERCH = "perch"
     DWELL = "dwell"
     YAW_OPEN = "yaw_open"

@@ -89,7 +89,12 @@ class MissionModel:
     # conditions
     def has_next_target(self, ev) -> bool:
         d = self._ex.data
+        if d.rehearsal is not None and d.rehearsal.only_target is not None:
+            return False                 # `--rehearse --target NAME`: that one only
         return d.target_index + 1 < len(self._ex.mission.targets)
+
+    def rehearsing(self, ev) -> bool:
+        return self._ex.data.rehearsal is not None
 
     def aborting(self, ev) -> bool:
         return self._ex.data.aborting
@@ -244,7 +249,7 @@ class Executor:
     def __init__(self, mission: Mission, port: Any, log: Any, planner: Any, *,
                  connect_url: str | None = None, connect_timeout_s: float = 30.0, rate_hz: float = 100.0,
                  watchdog_thread: bool = True, configure_parameters: bool = False,
-                 observer: Any = None, on_end: Callable[[], None] | None = None):
+                 observer: Any = None, on_end: Callable[[], None] | None = None, rehearsal: Any = None):
         self.mission = mission
         # One clock for the streamer, the watchdog, the monitors and the phases (base.now_s): the
         # event loop's, which is time.monotonic() in flight and a test's fast-forwarded time.
@@ -264,6 +269,11 @@ class Executor:
         # log): run_mission logs the link capture there
         self.on_end = on_end
         self.data = MissionData()
+        if rehearsal is not None:
+            # a rehearsal (sparo_mission.rehearsal.Rehearsal): the approach to a point below each
+            # target, no contact; `only_target` starts (and ends) at that target
+            self.data.rehearsal = rehearsal
+            self.data.target_index = rehearsal.only_target or 0
         self.last_abort: dict[str, Any] | None = None
         self.streamer = SetpointStreamer(port, rate_hz=rate_hz, log=log, clock=self.clock)
         self.watchdog = Watchdog(self.streamer, port, setpoint_timeout_s=mission.safety.setpoint_timeout_s,
@@ -391,7 +401,8 @@ class Executor:
         `sparo-mission status` and the live view draws."""
         return self._board.snapshot(now_s=self.clock(), t_s=self.log.now_s(), mission=self.mission.name,
                                     state=self.model.state, target=self.target.name, sent=self.streamer.sent,
-                                    vehicle=self.port.state, data=self.data)
+                                    vehicle=self.port.state, data=self.data,
+                                    clearance_m=self.mission.perch.rehearsal_clearance_m)
 
     def attached(self) -> bool:
         """The vehicle hangs from (or may be held by) its target: contact seen, or a perched state."""

@@ -7,6 +7,9 @@ record t_o; unwinding for t_r = t_o -> open) wrapped in the flight around it:
     idle -> preflight -> takeoff -> approach -> perch -> dwell -> release.yaw_open -> release.unwind
          -> detach -> approach (next target) | land -> done
 
+    rehearsal (run --rehearse): approach -> rehearse (hold below the target, verdict) -> retreat
+         -> approach (next target) | land -> done; never perch
+
     failure exits:  perch --missed--> retreat -> approach  (bounded by PerchSettings.max_retries)
                     perch --missed--> land (retries used up, outcome failed)
                     release.yaw_open --not_opened--> stay (perched, idle thrust, outcome failed)
@@ -33,7 +36,7 @@ from typing import Any
 from transitions.extensions.asyncio import HierarchicalAsyncMachine, NestedAsyncState
 
 from sparo_mission.phases import (
-    approach, detach, dwell, hold, land, perch, preflight, retreat, takeoff, unwind, yaw_open,
+    approach, detach, dwell, hold, land, perch, preflight, rehearse, retreat, takeoff, unwind, yaw_open,
 )
 from sparo_mission.phases.base import Phase
 from sparo_mission.types import FlightPhase as Log, Trigger as T
@@ -56,6 +59,7 @@ class State(enum.StrEnum):
     PREFLIGHT = "preflight"
     TAKEOFF = "takeoff"
     APPROACH = "approach"
+    REHEARSE = "rehearse"
     PERCH = "perch"
     RETREAT = "retreat"
     DWELL = "dwell"
@@ -96,6 +100,7 @@ class Condition(enum.StrEnum):
     BATTERY_SAYS_RELEASE = "battery_says_release"   # the abort is the low battery's, reaction "release"
     ABORT_BY_OPERATOR = "abort_by_operator"         # the operator's abort (socket, signal), not a monitor's
     CLAWS_MAY_HOLD = "claws_may_hold"               # attached and the claws not known open (detach)
+    REHEARSING = "rehearsing"                       # a rehearsal flight: approach, hold below, no contact
 
 
 class Callback(enum.StrEnum):
@@ -130,6 +135,7 @@ STATES: list[Any] = _plain([
     S.PREFLIGHT,
     S.TAKEOFF,
     S.APPROACH,
+    S.REHEARSE,
     S.PERCH,
     S.RETREAT,
     S.DWELL,
@@ -159,6 +165,7 @@ SPEC: dict[State, Spec] = {
     S.PREFLIGHT: Spec(preflight.run, Log.PREFLIGHT),
     S.TAKEOFF: Spec(takeoff.run, Log.TAKEOFF),
     S.APPROACH: Spec(approach.run, Log.APPROACH, target=True),
+    S.REHEARSE: Spec(rehearse.run, Log.REHEARSE, target=True),
     S.PERCH: Spec(perch.run, Log.PERCH, target=True),
     S.RETREAT: Spec(retreat.run, None, target=True),       # logged as event "retreat" (not a conventions phase)
     S.DWELL: Spec(dwell.run, Log.DWELL, target=True, attached=True),
@@ -182,7 +189,7 @@ GROUND_STATES = frozenset({S.IDLE, S.PREFLIGHT})
 
 # ------------------------------------------------------------------------------------ transitions
 # Order matters: for one trigger and source the first row whose conditions hold is taken.
-_IN_FLIGHT_FREE = [S.TAKEOFF, S.APPROACH, S.RETREAT, S.DETACH]
+_IN_FLIGHT_FREE = [S.TAKEOFF, S.APPROACH, S.REHEARSE, S.RETREAT, S.DETACH]
 _ENDING = [S.LAND, S.STAY, S.ABORT]
 
 TRANSITIONS: list[dict[str, Any]] = _plain([
@@ -190,6 +197,7 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
     {"trigger": T.START, "source": S.IDLE, "dest": S.PREFLIGHT},
     {"trigger": T.READY, "source": S.PREFLIGHT, "dest": S.TAKEOFF},
     {"trigger": T.AT_START, "source": S.TAKEOFF, "dest": S.APPROACH},
+    {"trigger": T.ARRIVED, "source": S.APPROACH, "dest": S.REHEARSE, "conditions": C.REHEARSING},
     {"trigger": T.ARRIVED, "source": S.APPROACH, "dest": S.PERCH},      # tip at the anchor, T - lead
     {"trigger": T.PERCHED, "source": S.PERCH, "dest": S.DWELL},         # contact + confirm passed
     {"trigger": T.DWELLED, "source": S.DWELL, "dest": S.RELEASE},       # -> release.yaw_open
@@ -199,6 +207,11 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
      "unless": C.ABORTING, "before": B.NEXT_TARGET},
     {"trigger": T.CLEAR, "source": S.DETACH, "dest": S.LAND},
     {"trigger": T.LANDED, "source": S.LAND, "dest": S.DONE},
+    # -- a rehearsal: the verdict at the hold below the target, then the retreat, next or land --
+    {"trigger": T.REHEARSED, "source": S.REHEARSE, "dest": S.RETREAT},
+    {"trigger": T.RETREATED, "source": S.RETREAT, "dest": S.APPROACH, "conditions": [C.REHEARSING, C.HAS_NEXT_TARGET],
+     "unless": C.ABORTING, "before": B.NEXT_TARGET},
+    {"trigger": T.RETREATED, "source": S.RETREAT, "dest": S.LAND, "conditions": C.REHEARSING},
     {"trigger": T.ENDED, "source": [S.STAY, S.ABORT], "dest": S.DONE},
 
     # -- failure exits -------------------------------------------------------------------------
@@ -212,6 +225,7 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
      "unless": C.ABORTING, "before": B.COUNT_RETRY},                   # plan again from where it is
     {"trigger": T.REPLAN, "source": S.APPROACH, "dest": S.LAND, "before": B.GIVE_UP},
     {"trigger": T.RETREATED, "source": S.RETREAT, "dest": S.APPROACH},
+    {"trigger": T.FAILED, "source": S.RETREAT, "dest": S.ABORT_LAND, "conditions": C.REHEARSING},  # nothing touched
     {"trigger": T.FAILED, "source": S.RETREAT, "dest": S.STAY},         # cannot move away: held? (guarded)
     {"trigger": T.FAILED, "source": [S.DWELL, S.RELEASE], "dest": S.STAY},  # e.g. disarmed while perched
     {"trigger": T.NOT_OPENED, "source": S.YAW_OPEN, "dest": S.STAY},    # guard hit: stay perched
@@ -250,10 +264,10 @@ TRANSITIONS: list[dict[str, Any]] = _plain([
     {"trigger": T.RECONNECTED, "source": S.ABORT_LOST, "dest": S.STAY, "before": B.NOTE_RECONNECTED},
 
     # -- the pilot took over / the link is gone: stop sending, never fight the pilot -------------
-    {"trigger": T.OVERRIDE, "source": [S.PREFLIGHT, S.TAKEOFF, S.APPROACH, S.PERCH, S.RETREAT, S.DWELL,
+    {"trigger": T.OVERRIDE, "source": [S.PREFLIGHT, S.TAKEOFF, S.APPROACH, S.REHEARSE, S.PERCH, S.RETREAT, S.DWELL,
                                        S.RELEASE, S.DETACH, S.LAND, S.STAY, S.ABORT],
      "dest": S.ABORT_PILOT, "before": B.NOTE_OVERRIDE},
-    {"trigger": T.LINK_LOST, "source": [S.TAKEOFF, S.APPROACH, S.PERCH, S.RETREAT, S.DWELL,
+    {"trigger": T.LINK_LOST, "source": [S.TAKEOFF, S.APPROACH, S.REHEARSE, S.PERCH, S.RETREAT, S.DWELL,
                                         S.RELEASE, S.DETACH, S.LAND, S.STAY, S.ABORT],
      "dest": S.ABORT_LOST, "before": B.NOTE_LINK_LOST},
     {"trigger": T.LINK_LOST, "source": S.PREFLIGHT, "dest": S.DONE, "before": B.NOTE_LINK_LOST},

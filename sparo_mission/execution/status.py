@@ -25,6 +25,8 @@ Keys of `as_dict()` (JSON-ready; None where unknown):
                      is not shown: it reads "completed" from the start); reason only while aborting
     events           list of {"t": float, "event": str, ...fields}: the last few shown, newest last
     phases           list of the phase lines so far, in order
+    rehearsal        a rehearsal flight (`--rehearse`): {"clearance_m", "verdicts": [the
+                     rehearsal_verdict events' fields so far]}; None in a perching flight
 """
 from __future__ import annotations
 
@@ -35,14 +37,14 @@ from typing import Any
 
 MAX_EVENTS = 6
 RATE_WINDOW_S = 1.0            # the setpoint rate is measured over at least this long
-PROGRESS_STATES = ("approach", "perch")     # states that track the planned trajectory
+PROGRESS_STATES = ("approach", "rehearse", "perch")     # states that track the planned trajectory
 ENDED_STATE = "done"                        # the machine's final state: only then is the outcome known
 IN_PROGRESS = "in progress"
 
 SNAPSHOT_KEYS = (
     "mission", "state", "phase", "target", "t_s", "time_in_phase_s", "progress", "setpoint_rate_hz",
     "setpoints_sent", "link_age_s", "battery_pct", "mode", "armed", "in_air", "p_m", "outcome",
-    "reason", "aborting", "events", "phases",
+    "reason", "aborting", "events", "phases", "rehearsal",
 )
 
 
@@ -68,12 +70,15 @@ class StatusSnapshot:
     aborting: bool
     events: tuple[dict[str, Any], ...]
     phases: tuple[str, ...]
+    rehearsal: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["p_m"] = list(self.p_m)
         d["events"] = [dict(e) for e in self.events]
         d["phases"] = list(self.phases)
+        if self.rehearsal is not None:
+            d["rehearsal"] = {**self.rehearsal, "verdicts": [dict(v) for v in self.rehearsal["verdicts"]]}
         d["outcome"] = str(self.outcome)
         return d
 
@@ -110,8 +115,9 @@ class StatusBoard:
         return self.rate_hz
 
     def snapshot(self, *, now_s: float, t_s: float, mission: str, state: str, target: str | None,
-                 sent: int, vehicle: Any, data: Any) -> StatusSnapshot:
-        """`vehicle`: the newest VehicleState; `data`: MissionData (outcome, the trajectory)."""
+                 sent: int, vehicle: Any, data: Any, clearance_m: float | None = None) -> StatusSnapshot:
+        """`vehicle`: the newest VehicleState; `data`: MissionData (outcome, the trajectory, a
+        rehearsal's verdicts); `clearance_m`: a rehearsal's perch.rehearsal_clearance_m."""
         traj = data.trajectory
         duration = getattr(traj, "duration_s", None)
         started = data.traj_started_s
@@ -130,4 +136,6 @@ class StatusBoard:
             in_air=vehicle.in_air, p_m=tuple(round(x, 3) for x in vehicle.p_m),
             outcome=data.outcome if state == ENDED_STATE else IN_PROGRESS,
             reason=data.reason if state == ENDED_STATE or data.aborting else "", aborting=data.aborting,
-            events=tuple(self.events), phases=tuple(self.phases))
+            events=tuple(self.events), phases=tuple(self.phases),
+            rehearsal=None if data.rehearsal is None else {
+                "clearance_m": clearance_m, "verdicts": tuple(data.rehearsal.verdicts)})

@@ -156,6 +156,9 @@ class PerchSettings:
     # external navigation's covariance) before and during a perch attempt. Default: half the
     # claws' capture half-width (4 cm), the other half being left to the tracking error.
     position_tolerance_m: float = GripperGeometry.capture_half_width_m / 2.0
+    # A rehearsal (`run --rehearse`) flies the approach so that the gripper tip stops this far
+    # below the target's underside: the whole approach, no contact (sparo_mission/rehearsal.py).
+    rehearsal_clearance_m: float = 0.5
 
 
 @dataclass(frozen=True)

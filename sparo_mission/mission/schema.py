@@ -88,6 +88,7 @@ PERCH = _object({
     "dwell_thrust_fraction": _number(0.0, 1.0),
     "terminal_guidance": {"type": "boolean"},
     "position_tolerance_m": _positive(5.0),
+    "rehearsal_clearance_m": _number(0.2, 5.0),
 })
 
 RELEASE = _object({

@@ -57,6 +57,7 @@ class MissionData:
     outcome: Outcome = Outcome.COMPLETED
     reason: str = ""
     exit_hint: int | None = None     # preflight: 2 (invalid input) or 3 (vehicle unusable)
+    rehearsal: Any = None            # a rehearsal flight (sparo_mission.rehearsal.Rehearsal), else None
 
     def conclude(self, outcome: Outcome, reason: str | None = None, *, keep: bool = False,
                  append: bool = False) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from sparo_mission import rehearsal
 from sparo_mission.phases.base import PhaseContext, PhaseResult, returns
 from sparo_mission.types import Outcome, Trigger
 
@@ -15,13 +16,18 @@ from sparo_mission.types import Outcome, Trigger
 @returns(Trigger.READY, Trigger.UNUSABLE)
 async def run(ctx: PhaseContext) -> PhaseResult:
     m, data = ctx.mission, ctx.data
-    target = m.targets[0]
+    target = m.targets[data.target_index]     # the first (a rehearsal of one target: that one)
 
     # The vehicle will take off vertically and fly to start_m; plan from there, at rest. Not yet
     # connected: the heading is unknown, take 0 (approach replans from the actual state anyway).
     res = await ctx.plan(m.start_m, (0.0, 0.0, 0.0), 0.0, target.anchor_m)
     if not res.ok:
         return _unusable(ctx, 2, f"no trajectory to {target.name!r} from the start point ({res.status})")
+    if data.rehearsal is not None:   # the first approach as the rehearsal flies it: translated down
+        lower = rehearsal.translated(res.trajectory, rehearsal.drop_m(m, target))
+        problem = rehearsal.plan_problem(lower, m, target, from_m=m.start_m)
+        if problem is not None:
+            return _unusable(ctx, 2, f"perch.rehearsal_clearance_m: {problem}")
     data.first_plan = res
     ctx.event("plan", target=target.name, status=res.status, duration_s=res.trajectory.duration_s)
 

@@ -1,4 +1,6 @@
 """Retreat after a missed perch: fly to a safe point below the anchor, then approach again.
+After a rehearsal's hold (never near the target) the safe point is where the real flight would
+detach, translated down (rehearsal.retreat_goal_z_m), then the next approach or land; never up.
 
 A miss can leave the tip beside the target or above its underside (it went past the top, the
 confirm failed with the claws against it): a straight line to the point below the anchor would then
@@ -7,6 +9,7 @@ underside, then to the safe point.
 """
 from __future__ import annotations
 
+from sparo_mission import rehearsal
 from sparo_mission.phases.base import (
     PhaseContext, PhaseResult, norm, polyline_move, returns, sub, tip_m, wait_for,
 )
@@ -26,6 +29,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     a = target.anchor_m
     # the vehicle's centre so that its tip is retreat_below_anchor_m under the anchor
     goal = (a[0], a[1], a[2] - m.perch.retreat_below_anchor_m - m.gripper.tip_offset_m[2])
+    if ctx.data.rehearsal is not None:
+        goal = (a[0], a[1], min(st.p_m[2], rehearsal.retreat_goal_z_m(m, target)))
     points = [st.p_m]
     clear_z = a[2] - target.diameter_m / 2.0 - CLEAR_BELOW_M        # for the tip
     tip_z = tip_m(ctx, st)[2]

@@ -125,9 +125,23 @@ def key_numbers(data: FlightData) -> dict[str, Any]:
     rms = tracking_rms_m(data, "approach")
     if rms is not None:
         out["approach_tracking_rms_m"] = round(rms, 3)
+    verdicts = rehearsal_verdicts(data)
+    if verdicts:
+        out["rehearsal"] = "; ".join(_verdict_short(v) for v in verdicts)
     if data.stats.skipped:
         out["unreadable_lines"] = data.stats.skipped
     return out
+
+
+def rehearsal_verdicts(data: FlightData) -> list[dict[str, Any]]:
+    """The `rehearsal_verdict` events of a rehearsal flight (`--rehearse`), in order."""
+    return data.events_named("rehearsal_verdict")
+
+
+def _verdict_short(v: dict[str, Any]) -> str:
+    margin = _num(v.get("margin_m"))
+    how = "" if margin is None else f" ({100 * margin:+.1f} cm margin)"
+    return f"{v.get('target')}: {v.get('verdict')}{how}"
 
 
 def _ms(x: Any) -> float | None:
@@ -208,6 +222,8 @@ def summary_line(k: dict[str, Any]) -> str:
                      f"{_fmt_num(k.get('setpoint_period_p99_ms'))} ms")
     if "approach_tracking_rms_m" in k:
         parts.append(f"approach RMS {k['approach_tracking_rms_m']} m")
+    if k.get("rehearsal"):
+        parts.append(f"rehearsal {k['rehearsal']}")
     return "   ".join(parts)
 
 

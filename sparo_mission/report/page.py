@@ -7,7 +7,35 @@ import html
 from typing import Any
 
 from sparo_mission.log.formatting import format_fields
+from sparo_mission.report.analysis import rehearsal_verdicts
 from sparo_mission.report.logreader import FlightData
+
+# a rehearsal's verdict table: (column, field of the rehearsal_verdict event, scale to the unit shown)
+_VERDICT_COLUMNS = (("target", "target", None), ("verdict", "verdict", None), ("margin [cm]", "margin_m", 100),
+                    ("across [cm]", "across_error_m", 100), ("along [cm]", "along_error_m", 100),
+                    ("vertical [cm]", "vertical_error_m", 100), ("speed [m/s]", "speed_m_s", 1),
+                    ("planned [m/s]", "planned_speed_m_s", 1), ("approach RMS [cm]", "rms_error_m", 100),
+                    ("closest to target [m]", "closest_m", 1), ("clearance [m]", "clearance_m", 1))
+
+
+def _verdict_table(data: FlightData) -> str:
+    verdicts = rehearsal_verdicts(data)
+    if not verdicts:
+        return ""
+    esc = html.escape
+
+    def cell(v: dict[str, Any], key: str, scale: float | None) -> str:
+        x = v.get(key)
+        if scale is None or not isinstance(x, (int, float)) or isinstance(x, bool):
+            return esc("-" if x is None else str(x))
+        return f"{scale * x:.2f}" if scale == 1 else f"{scale * x:+.1f}"
+    head = "".join(f"<th>{esc(c)}</th>" for c, _, _ in _VERDICT_COLUMNS)
+    rows = "".join("<tr>" + "".join(f"<td>{cell(v, key, scale)}</td>" for _, key, scale in _VERDICT_COLUMNS) + "</tr>"
+                   for v in verdicts)
+    return ("<h2>Rehearsal</h2><p>The approach flown below the target, no contact; the tip against the plan at "
+            "its end (the contact instant): would the activation surface have met the target "
+            "(across within the capture half-width), by how much.</p>"
+            f"<table><tr>{head}</tr>{rows}</table>")
 
 
 def html_page(data: FlightData, k: dict[str, Any], png_bytes: bytes) -> str:
@@ -38,6 +66,7 @@ th{{background:#f4f4f4}} img{{max-width:100%;border:1px solid #ddd}}
 <p>Log: <code>{esc(str(data.path))}</code></p>
 {result}
 <h2>Key numbers</h2><table>{rows_k}</table>
+{_verdict_table(data)}
 <img alt="flight report figure" src="data:image/png;base64,{b64}">
 <h2>Phases</h2><table><tr><th>phase</th><th>target</th><th>start t [s]</th><th>duration [s]</th><th>fields</th></tr>{rows_p}</table>
 <h2>Events</h2><table><tr><th>t [s]</th><th>event</th><th>fields</th></tr>{rows_e}</table>

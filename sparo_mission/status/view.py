@@ -87,6 +87,12 @@ def format_status(snapshot: Mapping[str, Any]) -> str:
         lines.append("vehicle " + " ".join(vehicle) + where)
     if s.get("outcome"):
         lines.append(f"outcome {s['outcome']}" + (f": {s['reason']}" if s.get("reason") else ""))
+    rehearsal = s.get("rehearsal")
+    if rehearsal:
+        verdicts = rehearsal.get("verdicts") or []
+        lines.append(f"rehearsal (clearance {_num(rehearsal.get('clearance_m'), '.2f', ' m')}): "
+                     + (f"{len(verdicts)} verdict(s)" if verdicts else "no verdict yet"))
+        lines.extend(f"  {v.get('summary') or v.get('verdict')}" for v in verdicts)
     events = list(s.get("events") or [])[-MAX_EVENTS:]
     if events:
         lines.append("last events:")

@@ -16,7 +16,7 @@ from sparo_mission.execution.executor import Executor
 from sparo_mission.log.flightlog import FlightLog
 
 NOMINAL = ["preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach", "land", "done"]
-CONVENTION_PHASES = {"preflight", "takeoff", "approach", "perch", "dwell", "yaw_open", "unwind", "detach",
+CONVENTION_PHASES = {"preflight", "takeoff", "approach", "rehearse", "perch", "dwell", "yaw_open", "unwind", "detach",
                      "land", "done", "abort"}
 
 
@@ -42,17 +42,17 @@ async def answer_perched_wait(ex, command: str = "abort", after_s: float = 1.0) 
 
 
 async def fly(tmp_path, mission=None, *, setup=None, during=None, planner=None, timeout_s=60.0,
-              observer=None, perched_wait: str | None = "abort"):
+              observer=None, perched_wait: str | None = "abort", rehearsal=None):
     """Run a mission; `during(ex, vehicle)` runs alongside. Returns (exit, executor, vehicle, log lines).
     A vehicle that ends up waiting perched is answered by `perched_wait` (the operator's command,
-    `answer_perched_wait`; None: nobody answers)."""
+    `answer_perched_wait`; None: nobody answers). `rehearsal`: fly a rehearsal (sparo_mission.rehearsal)."""
     mission = mission or fast_mission()
     vehicle = FakeVehicle(mission)
     if setup:
         setup(vehicle)
     log = flight_log(tmp_path / "flight.jsonl")
     ex = Executor(mission, vehicle, log, planner or FakePlanner(mission), connect_url="fake://",
-                  watchdog_thread=False, observer=observer)
+                  watchdog_thread=False, observer=observer, rehearsal=rehearsal)
     sides = [asyncio.create_task(during(ex, vehicle))] if during else []
     if perched_wait is not None:
         sides.append(asyncio.create_task(answer_perched_wait(ex, perched_wait)))

@@ -62,9 +62,10 @@ class _TruthRecorder(threading.Thread):
 
 async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), sim_args=(), during=None,
               ekf_ready_s: float = 1.0, timeout_s: float = 300.0, mission=None, handle_signals: bool = False,
-              control: bool = True, perched_wait: str | None = "abort") -> Flight:
+              control: bool = True, perched_wait: str | None = "abort", rehearsal=None) -> Flight:
     """One flight of `mission_path` (default: the packaged mission) against a fresh simulator. A
-    vehicle that ends up waiting perched gets the operator's `perched_wait` command (None: none)."""
+    vehicle that ends up waiting perched gets the operator's `perched_wait` command (None: none).
+    `rehearsal` (sparo_mission.rehearsal.Rehearsal): fly a rehearsal instead."""
     from helpers.flights import answer_perched_wait
 
     from sparo_mission import flight as flight_mod
@@ -91,7 +92,8 @@ async def fly(tmp_path: Path, mission_path: Path | None = None, *, faults=(), si
         try:
             code = await asyncio.wait_for(
                 flight_mod.run_mission(mission, sim.mavsdk_url, log_dir, echo=lines.append, configure_parameters=True,
-                                       handle_signals=handle_signals, control=control, on_executor=answer),
+                                       handle_signals=handle_signals, control=control, on_executor=answer,
+                                       **({"rehearsal": rehearsal} if rehearsal is not None else {})),
                 timeout_s)
         finally:
             for t in answers:

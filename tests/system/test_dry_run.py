@@ -309,3 +309,94 @@ async def test_planner_failure_before_takeoff_exits_2_with_nothing_armed(tmp_pat
     assert f.phases() == ["preflight", "done"]
     assert not any(s["armed"] for s in f.truth)
 
+
+
+# ============================================================ a rehearsal flight (--rehearse)
+async def test_a_rehearsal_dry_run_flies_below_the_branch_with_a_verdict(tmp_path):
+    """`dry-run --rehearse` of the default mission, as the CLI calls it: the approach flown
+    0.5 m below the branch, no contact (the simulator's truth: the tip never within the clearance,
+    the gripper never triggered), the verdict in the log, the summary and on stdout."""
+    from sparo_mission import rehearsal
+    from sparo_mission.frames import ned_to_enu
+
+    truth_port = free_udp_port()
+    rec = _Recorder(truth_port)
+    rec.start()
+    lines: list[str] = []
+    mission = load(default_mission_path())
+    try:
+        code = await asyncio.wait_for(
+            simulated_vehicle.dry_run(mission, tmp_path / "log", echo=lines.append, handle_signals=False,
+                                      sim_args=["--truth-port", str(truth_port)], rehearsal=rehearsal.Rehearsal()),
+            240)
+    finally:
+        rec.stop.set()
+        rec.join(2)
+    log = [json.loads(x) for x in (tmp_path / "log" / "flight.jsonl").read_text().splitlines()]
+    assert code == 0, lines[-5:]
+    assert [x["phase"] for x in log if x["kind"] == "phase"] == [
+        "preflight", "takeoff", "approach", "rehearse", "land", "done"]
+    assert log[-1]["outcome"] == "completed"
+    events = [x["event"] for x in log if x["kind"] == "event"]
+    assert "contact" not in events and "rehearsal_descent" in events
+    assert events.index("rehearsal_verdict") < events.index("retreat")
+
+    clearance = mission.perch.rehearsal_clearance_m
+    target = mission.targets[0]
+    truth = [s for s in rec.samples if not s["on_ground"]]
+    assert len(truth) > 100
+    closest = min(rehearsal.surface_distance_m(target, ned_to_enu(s["tip_pos_ned_m"])) for s in truth)
+    assert closest >= clearance, f"the tip came within {closest:.3f} m of the branch"
+    assert all(s["gripper"]["state"] == "open" and not s["gripper"]["events"] for s in truth)
+
+    (v,) = [x for x in log if x["kind"] == "event" and x["event"] == "rehearsal_verdict"]
+    assert v["target"] == "branch-1" and v["clearance_m"] == clearance and v["capture_limit_m"] == 0.04
+    # the verdict's figure is the estimate's (telemetry), the emulator's EKF wanders ~4 cm off the truth
+    assert v["closest_m"] >= clearance and v["closest_m"] == pytest.approx(closest, abs=0.06)
+    assert v["verdict"] in ("would perch", "would miss") and v["would_perch"] == (v["margin_m"] >= 0)
+    assert v["margin_m"] == pytest.approx(0.04 - abs(v["across_error_m"]), abs=1e-3)
+    # what sparo-sim's controller does on this approach (the default mission's dry run perches)
+    assert v["would_perch"] and abs(v["across_error_m"]) < 0.03 and v["rms_error_m"] < 0.15
+    assert v["planned_speed_m_s"] == pytest.approx(mission.planner.contact_speed_m_s, abs=0.02)
+    assert 0.1 < v["speed_m_s"] < 0.6
+    summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+    logged = {k: x for k, x in v.items() if k not in ("t", "kind", "event")}
+    assert summary["exit_code"] == 0 and summary["rehearsal"]["verdicts"] == [logged]
+    assert any(x.startswith("rehearsal: branch-1: would perch") for x in lines)
+    print("REHEARSAL NUMBERS", json.dumps({k: v[k] for k in ("margin_m", "across_error_m", "along_error_m",
+                                                             "vertical_error_m", "rms_error_m", "speed_m_s",
+                                                             "closest_m")}), f"truth closest {closest:.3f} m")
+
+
+@pytest.mark.slow
+async def test_a_rehearsal_of_two_targets_flies_each_below_its_branch(tmp_path):
+    from sparo_mission import rehearsal
+
+    mission = load(MISSIONS / "two-branches.yaml")
+    f = await fly(tmp_path, MISSIONS / "two-branches.yaml", rehearsal=rehearsal.Rehearsal())
+    assert f.code == 0, f.extra["echo"][-5:]
+    assert f.phases() == ["preflight", "takeoff", "approach", "rehearse", "approach", "rehearse", "land", "done"]
+    assert [v["target"] for v in f.events("rehearsal_verdict")] == ["branch-1", "branch-2"]
+    assert len(f.events("rehearsal_descent")) == 1          # the second approach is flown already lowered
+    assert all(s["gripper"]["state"] == "open" for s in f.truth)
+    from sparo_mission.frames import ned_to_enu
+    closest = min(rehearsal.surface_distance_m(t, ned_to_enu(s["tip_pos_ned_m"]))
+                  for s in f.truth for t in mission.targets)
+    assert closest >= mission.perch.rehearsal_clearance_m
+
+
+@pytest.mark.slow
+async def test_an_operator_abort_at_the_rehearsal_hold_holds_and_lands(tmp_path):
+    from sparo_mission import rehearsal
+
+    acks = []
+
+    async def abort(sim, log_dir):
+        acks.append(await _abort_when("rehearse", log_dir))
+    f = await fly(tmp_path, during=abort, rehearsal=rehearsal.Rehearsal())
+    assert f.code == 4, f.extra["echo"][-5:]
+    (ack,) = acks
+    assert ack["ok"] and ack["interrupted"] == "rehearse" and ack["reaction"].startswith("in flight")
+    assert f.phases()[-2:] == ["abort", "done"] and not f.events("rehearsal_verdict")
+    assert not f.truth[-1]["armed"] and f.truth[-1]["pos_enu_m"][2] < 0.3
+    assert all(s["gripper"]["state"] == "open" for s in f.truth)
