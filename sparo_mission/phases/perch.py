@@ -66,7 +66,9 @@ CONTACT_STOP_M_S = 0.12           # "stopped": mean upward speed below this ...
 CONTACT_STOP_S = 0.08             # ... over this long (>= 4 telemetry samples at 50 Hz)
 PASS_ABOVE_M = 0.05               # tip this far above the target's top: it went past, a miss ...
 PASS_CLIMBING_M = 0.02            # ... or this far and still climbing faster than CLIMBING_M_S (a contact
-CLIMBING_M_S = 0.1                # has stopped at <= r + 0.5 cm by then): the props are 3 cm further under it
+CLIMBING_M_S = 0.1                # has stopped at <= r + 0.5 cm by then): the props are 3 cm further under it;
+UNBRAKED_S, UNBRAKED_M_S = 0.06, 0.08   # ... and not slowing down (an impact takes 0.2 m/s off within 20 ms:
+                                  # the estimated tip can read r + 2 cm at a real contact, 3.3 kg on the emulator)
 PASS_NEAR_M = 0.40                # ... with the tip this close across the target's axis (the props reach
                                   # arm + prop radius = 0.35 m from the centre): under it, not beside it
 CONFIRM_DROP_M = 0.10             # a held vehicle sags a few cm (compliant claws, swing); a free one falls
@@ -87,6 +89,18 @@ def _at_final_ascent(target, tip: Vec3) -> bool:
     err = sub(tip, target.anchor_m)
     r = target.diameter_m / 2.0
     return err[2] >= -(r + FINAL_ASCENT_M) and _across(target, err) <= CAPTURE_M
+
+
+def past_the_top(err_up_m: float, r_m: float, recent_v_up: list[tuple[float, float]]) -> bool:
+    """The tip (err_up_m above the anchor) went past a target of radius r_m: PASS_ABOVE_M past its
+    top, or PASS_CLIMBING_M past it still climbing and not braked by an impact. `recent_v_up`:
+    (t, vertical speed) over the last UNBRAKED_S, the newest last."""
+    if err_up_m > r_m + PASS_ABOVE_M:
+        return True
+    if not recent_v_up or err_up_m <= r_m + PASS_CLIMBING_M:
+        return False
+    v_now = recent_v_up[-1][1]
+    return v_now > CLIMBING_M_S and all(v - v_now <= UNBRAKED_M_S for _, v in recent_v_up)
 
 
 def final_ascent_source(traj, t_switch_s: float, yaw_final_rad: float, after_thrust_n: float) -> Source:
@@ -149,6 +163,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
     ascent_since = None           # final ascent started (monotonic s)
     stop = StopDetector(CONTACT_STOP_S)
     lean = LeanBeyondPlan(target, m.vehicle.total_mass_kg)   # the wind's share, for the terminal guidance
+    recent_v_up: list[tuple[float, float]] = []               # (t, v_up) over the last UNBRAKED_S
     guidance = None
     async for _ in ticks():
         st = ctx.state
@@ -167,6 +182,8 @@ async def run(ctx: PhaseContext) -> PhaseResult:
                 impact = moving_in
 
         up_to_date = fresh(st, FRESH_S)
+        if up_to_date:
+            recent_v_up = [(t, v) for t, v in recent_v_up if now - t <= UNBRAKED_S] + [(now, st.v_m_s[2])]
         if up_to_date and ascent_since is None and t_traj < traj.duration_s:
             planned = traj.sample(max(0.0, t_traj - LEAN_LAG_S))   # what a lagging attitude shows now
             lean.update(now, st.q, planned.q_wxyz, planned.thrust_n)
@@ -197,8 +214,7 @@ async def run(ctx: PhaseContext) -> PhaseResult:
         elif ctx.stream_held_since(data.traj_started_s):
             # a stalled loop: the time-indexed trajectory (or the ascent) resumed late is stale
             why = "our setpoint stream was held before contact"
-        elif up_to_date and _across(target, err) < PASS_NEAR_M and (
-                err[2] > r + PASS_ABOVE_M or (err[2] > r + PASS_CLIMBING_M and st.v_m_s[2] > CLIMBING_M_S)):
+        elif up_to_date and _across(target, err) < PASS_NEAR_M and past_the_top(err[2], r, recent_v_up):
             # in the final ascent or before it (tracking the plan's push above the anchor with the
             # tip more than CAPTURE_M beside it): beside the target, the props rise towards it
             why = f"the tip went {err[2] - r:.2f} m past the top of the target"

@@ -174,3 +174,29 @@ async def test_a_tip_tracked_past_the_top_beside_the_target_is_a_miss_before_any
     assert len(caught) == len(misses)
     assert all(c["by_thrust"] and c["v_goal_m_s"] == catch_mod.AWAY_M_S for c in caught)
     assert code == ExitCode.FAILED_IN_FLIGHT and not v.armed
+
+
+# telemetry of two final ascents on the emulator (flight.jsonl: t, z of the centre, v_up), tip 0.18 m
+# above the centre, anchor z 2.5, r 0.02: a 3.3 kg vehicle whose claws closed (the estimated tip
+# read r + 2.4 cm at the impact) and a tip that climbed past a branch 8 cm beside it
+_CONTACT = [(14.378, 2.3362, 0.481), (14.399, 2.3457, 0.47), (14.421, 2.3549, 0.435), (14.442, 2.3612, 0.214),
+            (14.452, 2.3630, -0.005)]
+_PAST = [(25.698, 2.3447, 0.404), (25.72, 2.3526, 0.391), (25.742, 2.3603, 0.375)]
+
+
+def _first_past(trace):
+    from sparo_mission.phases.perch import UNBRAKED_S, past_the_top
+    recent = []
+    for t, z, v in trace:
+        recent = [(tt, vv) for tt, vv in recent if t - tt <= UNBRAKED_S] + [(t, v)]
+        if past_the_top(z + 0.18 - 2.5, 0.02, recent):
+            return t
+    return None
+
+
+def test_an_impact_read_above_the_top_is_no_miss_a_clean_climb_past_it_is():
+    assert _first_past(_CONTACT) is None          # braked by the impact: the stop detector's contact
+    assert _first_past(_PAST) == 25.742           # 2.0 cm past the top at 0.375 m/s, unbraked
+    from sparo_mission.phases.perch import past_the_top
+    assert past_the_top(0.071, 0.02, [(0.0, 0.0)])                 # 5 cm past: a miss whatever the speed
+    assert not past_the_top(0.045, 0.02, [(0.0, 0.05)])            # 2.5 cm past, nearly stopped: not yet
