@@ -15,11 +15,15 @@ ardupilot_dir() {
 }
 
 # copter_defaults DIR MODEL: ArduPilot's copter.parm, plus copter-X.parm for an X frame
-# (copter.parm alone is the plus frame, FRAME_TYPE 0), comma separated for --defaults.
+# (copter.parm alone is the plus frame, FRAME_TYPE 0), comma separated for --defaults. Older
+# trees (4.5.7) have no copter-X.parm (sim_vehicle.py sets FRAME_TYPE over MAVLink after boot),
+# and SITL refuses to start on a missing defaults file: then our sitl-frame-x.parm, the same
+# FRAME_TYPE 1.
 copter_defaults() {
   local params="$1/Tools/autotest/default_params" model="$2" x
   x="$params/copter-X.parm"
   [[ -f "$x" ]] || x="$params/copter-x.parm"
+  [[ -f "$x" ]] || x="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)/params/sitl-frame-x.parm"
   case "$model" in
     x|X|JSON) echo "$params/copter.parm,$x" ;;
     *) echo "$params/copter.parm" ;;

@@ -86,7 +86,11 @@ done
 
 ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 [[ -n "$ardupilot_dir" ]] || die "set ARDUPILOT_DIR (or --ardupilot-dir) to the ArduPilot source tree: copter.parm is needed"
-ours="$here/params/sparo-arducopter.parm"
+# Both namings of our parameters (4.8: sparo-arducopter.parm; 4.6 and older, e.g. 4.5.7:
+# the legacy file): a binary silently ignores names it does not know in a defaults file
+# (AP_Param::load_defaults_file), and no name of one file exists on the other firmware
+# (tests/unit/test_param_names_on_firmware.py), so each binary takes its own and nothing else.
+ours="$here/params/sparo-arducopter.parm,$here/params/sparo-arducopter-legacy.parm"
 defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-$source.parm"   # later files override earlier ones
 for f in ${defaults//,/ }; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
 

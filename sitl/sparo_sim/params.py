@@ -56,8 +56,11 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("WP_ACC_Z", "WPNAV_ACCEL_Z", 1.0, legacy_scale=100.0, doc="m/s/s vertical accel (legacy cm/s/s)"),
     ParamDef("PSC_JERK_NE", "PSC_JERK_XY", 5.0, doc="m/s/s/s horizontal jerk of Guided's path shaping"),
     ParamDef("PSC_JERK_D", "PSC_JERK_Z", 5.0, doc="m/s/s/s vertical jerk of Guided's path shaping"),
-    ParamDef("PILOT_SPD_UP", "PILOT_SPEED_UP", 2.5, legacy_scale=100.0, doc="m/s (legacy cm/s)"),
-    ParamDef("LAND_SPD_MS", "LAND_SPEED", 0.5, legacy_scale=100.0, doc="m/s final descent (legacy cm/s)"),
+    # PILOT_SPEED_UP and LAND_SPEED are INT16 cm/s on 4.5.7 (its recorded parameter list)
+    ParamDef("PILOT_SPD_UP", "PILOT_SPEED_UP", 2.5, legacy_scale=100.0, legacy_wire_type=INT16,
+             doc="m/s (legacy cm/s)"),
+    ParamDef("LAND_SPD_MS", "LAND_SPEED", 0.5, legacy_scale=100.0, legacy_wire_type=INT16,
+             doc="m/s final descent (legacy cm/s)"),
     ParamDef("LAND_ALT_LOW_M", "LAND_ALT_LOW", 10.0, legacy_scale=100.0, legacy_wire_type=INT16,
              doc="m: below this LAND descends at LAND_SPD_MS (legacy cm)"),
     ParamDef("RTL_ALT_M", "RTL_ALT", 15.0, legacy_scale=100.0, legacy_wire_type=INT32,

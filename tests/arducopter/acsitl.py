@@ -4,6 +4,7 @@ other test directories' helpers."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,11 +17,46 @@ ROOT = Path(__file__).resolve().parents[2]
 CONVENTIONAL = Path.home() / ".cache" / "ardupilot" / "ardupilot" / "build" / "sitl" / "bin" / "arducopter"
 
 
-def find_arducopter() -> Path | None:
-    for candidate in (os.environ.get("ARDUCOPTER"), str(CONVENTIONAL)):
-        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
-            return Path(candidate)
+# The binaries the tests fly: the development firmware the parameter names were first verified
+# against, and a stable release (what a Cube Orange+ in the field usually runs), each optional.
+BINARY_VARIABLES = ("ARDUCOPTER", "ARDUCOPTER_STABLE")
+# the parameter names changed in 4.8 (sparo_mission/vehicle/required_params.py): older is "legacy"
+FIRST_RENAMED_VERSION = (4, 8)
+
+
+def _executable(candidate: str | None) -> Path | None:
+    if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+        return Path(candidate)
     return None
+
+
+def find_arducopter(variable: str = "ARDUCOPTER") -> Path | None:
+    """The binary named by `variable`; for ARDUCOPTER also the build script's conventional place."""
+    fallback = str(CONVENTIONAL) if variable == "ARDUCOPTER" else None
+    return _executable(os.environ.get(variable)) or _executable(fallback)
+
+
+def firmware_version(binary: Path) -> tuple[int, int, int]:
+    """(major, minor, patch) from the firmware string compiled into the binary (THISFIRMWARE,
+    ArduCopter/version.h: "ArduCopter V4.5.7"; forks may rename the "ArduCopter" part)."""
+    found = re.search(rb"[A-Za-z]+ V(\d+)\.(\d+)\.(\d+)(?:-dev|-beta\d*|-rc\d*)?\x00", binary.read_bytes())
+    if found is None:
+        raise ValueError(f"{binary}: no firmware version string (\"ArduCopter V4.x.y\") in the binary")
+    major, minor, patch = (int(x) for x in found.groups())
+    return major, minor, patch
+
+
+def is_legacy(binary: Path) -> bool:
+    """Does this firmware use the pre-4.8 parameter names (SYSID_MYGCS, WPNAV_SPEED, ANGLE_MAX ...)?"""
+    return firmware_version(binary)[:2] < FIRST_RENAMED_VERSION
+
+
+def params_snapshot(binary: Path) -> Path:
+    """tests/data/arducopter-<version>-params.json: the recorded full parameter list of this release
+    (4.8.0-dev is recorded as 4.8)."""
+    major, minor, patch = firmware_version(binary)
+    name = f"{major}.{minor}" if (major, minor) >= FIRST_RENAMED_VERSION else f"{major}.{minor}.{patch}"
+    return ROOT / "tests" / "data" / f"arducopter-{name}-params.json"
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -34,10 +70,13 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 @contextmanager
-def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool = False,
+def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool | None = None,
                position_source: str = "rtk"):
     """ArduPilot's own SITL copter (its physics), wiped, through sitl/run_arducopter.sh --udp:
-    yields the UDP port it sends MAVLink to. `position_source`: rtk (SIM_GPS1_ACC 0.01) or gps (1.5)."""
+    yields the UDP port it sends MAVLink to. `position_source`: rtk (SIM_GPS1_ACC 0.01) or gps (1.5).
+    `legacy` (the pre-4.8 parameter file): None decides from the binary's firmware version."""
+    if legacy is None:
+        legacy = is_legacy(binary)
     cmd = ["bash", str(ROOT / "sitl" / "run_arducopter.sh"), str(binary), "--udp", "--instance", str(instance),
            "--wipe", "--position-source", position_source] + (["--legacy"] if legacy else [])
     env = {**os.environ, "SPARO_SITL_RUN_DIR": str(log_path.parent)}

@@ -1,30 +1,34 @@
-"""The parameters we rely on, against the real ArduCopter 4.8 binary's full list."""
+"""The parameters we rely on, against the real binary's full list (4.8, and a stable release)."""
 from __future__ import annotations
 
 import json
 import statistics
 from pathlib import Path
 
-from acsitl import ROOT, plain_sitl, read_all_params
+from acsitl import is_legacy, params_snapshot, plain_sitl, read_all_params
 
 from sparo_mission.vehicle import required_params as rp
 
-SNAPSHOT = ROOT / "tests" / "data" / "arducopter-4.8-params.json"
-
 
 def test_every_required_name_and_value_on_the_real_binary_and_the_recorded_list(arducopter, tmp_path):
+    legacy = is_legacy(arducopter)
     with plain_sitl(arducopter, tmp_path / "sitl.log") as port:
         params = read_all_params(port)
     assert len(params) > 1000, f"only {len(params)} parameters read"
     values = {name: v for name, (v, _) in params.items()}
-    # the shipped file was loaded by run_arducopter.sh: every required row holds, in 4.8 units
+    # the shipped file for this naming was loaded by run_arducopter.sh: every required row holds
+    # (legacy values in their own units, cm/s and cdeg, compared in ours)
     assert rp.check_params(values, include_advisory=True) == []
     for row in rp.table():
-        assert row.name in values, f"{row.name} does not exist on 4.8"
-        if row.legacy and row.legacy != row.name:
-            assert row.legacy not in values, f"{row.legacy} still exists on 4.8: is the legacy name right?"
+        mine, other = (row.legacy_name(), row.name) if legacy else (row.name, row.legacy_name())
+        assert mine in values, f"{mine} does not exist on this firmware"
+        if other != mine:
+            assert other not in values, f"{other} also exists on this firmware: which naming applies?"
     # the recorded list (tests/data, used by CI without a binary) is still this binary's
-    recorded = json.loads(SNAPSHOT.read_text())["types"]
+    # (tests/arducopter/record_params.py writes it)
+    snapshot = params_snapshot(arducopter)
+    assert snapshot.is_file(), f"no recorded list {snapshot.name}: python tests/arducopter/record_params.py BINARY"
+    recorded = json.loads(snapshot.read_text())["types"]
     assert set(recorded) == set(params), sorted(set(recorded) ^ set(params))[:20]
     assert {k: t for k, (_, t) in params.items()} == {k: int(t) for k, t in recorded.items()}
 

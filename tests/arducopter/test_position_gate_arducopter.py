@@ -4,7 +4,8 @@ passes, the accuracy degrading at run time reaches every VehicleState, and a hov
 was never learned (the firmware default 0.35) is refused with the fix.
 
 ArduCopter 4.8 SITL's simulated u-blox always reports fix type 6 (RTK fixed: its PVT message sets
-carrSoln fixed); SIM_GPS1_ACC sets the accuracy it reports (h_acc = v_acc). So on SITL the gate
+carrSoln fixed; 4.5.7's too); SIM_GPS1_ACC (SIM_GPS_ACC before 4.8) sets the accuracy it reports
+(h_acc = v_acc). So on SITL the gate
 fires on the accuracy, not on the fix type (the emulator covers the fix type: sparo-sim
 --position-source gps reports a plain 3D fix)."""
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from acsitl import ROOT, plain_sitl, run_on
+from acsitl import ROOT, is_legacy, plain_sitl, run_on
 
 from sparo_mission.mission.config import SafetySettings, VehicleLimits
 from sparo_mission.report.metrics import flight_metrics
@@ -50,7 +51,8 @@ async def test_rtk_passes_a_degrading_accuracy_shows_and_an_unlearned_hover_is_r
             assert checks["param MOT_THST_HOVER"].ok and "0.39" in checks["param MOT_THST_HOVER"].detail
             assert link.state.position_problem is None
             # the receiver's accuracy degrading (what an RTK rover reports when its fix is lost)
-            await link.parameters._set("SIM_GPS1_ACC", 1.5)    # noqa: SLF001 - a SITL parameter
+            accuracy = "SIM_GPS_ACC" if is_legacy(arducopter) else "SIM_GPS1_ACC"
+            await link.parameters._set(accuracy, 1.5)    # noqa: SLF001 - a SITL parameter
             t0 = time.monotonic()
             while link.state.position_problem is None and time.monotonic() - t0 < 5.0:
                 await asyncio.sleep(0.05)

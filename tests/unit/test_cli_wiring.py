@@ -188,7 +188,7 @@ def test_the_script_starts_arducopter_model_json_on_the_port_we_connect_to(tmp_p
     assert str(mission) in backend and "--instance 0" in backend
     assert sitl.startswith(str(exe)) and "--model JSON" in sitl and "--speedup 3" in sitl
     assert "--serial0 udpclient:127.0.0.1:14540" in sitl and url == "udpin://127.0.0.1:14540"
-    assert "sparo-arducopter.parm" in sitl
+    assert "sparo-arducopter.parm" in sitl and "sparo-arducopter-legacy.parm" in sitl   # either firmware
 
 
 @pytest.mark.realtime   # a real subprocess (and, failing, the real MAVSDK link)
