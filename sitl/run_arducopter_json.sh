@@ -91,7 +91,7 @@ ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 # (AP_Param::load_defaults_file), and no name of one file exists on the other firmware
 # (tests/unit/test_param_names_on_firmware.py), so each binary takes its own and nothing else.
 ours="$here/params/sparo-arducopter.parm,$here/params/sparo-arducopter-legacy.parm"
-defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-$source.parm"   # later files override earlier ones
+defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-json.parm,$here/params/sitl-$source.parm"   # later files override earlier ones
 for f in ${defaults//,/ }; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
 
 if [[ "$transport" == tcp ]]; then

@@ -739,6 +739,7 @@ def test_run_script_starts_backend_then_arducopter_and_stops_arducopter_first(tm
         str(params / "copter.parm"), str(params / "copter-X.parm"),
         str(REPO / "sitl" / "params" / "sparo-arducopter.parm"),          # 4.8 names
         str(REPO / "sitl" / "params" / "sparo-arducopter-legacy.parm"),   # 4.6 and older: each binary its own
+        str(REPO / "sitl" / "params" / "sitl-json.parm"),    # a 4S battery where JSON carries none (4.5.7)
         str(REPO / "sitl" / "params" / "sitl-rtk.parm")]      # --position-source rtk, the default
     backend_log = (tmp_path / "run" / f"json-instance-{n}" / "backend.log").read_text()
     assert "JSON backend stopped" in backend_log and "Traceback" not in backend_log

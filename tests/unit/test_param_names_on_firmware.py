@@ -85,7 +85,7 @@ def test_the_application_names_no_parameter_one_firmware_lacks_unless_the_table_
         assert not missing, f"{missing} do not exist on {path.stem}"
 
 
-@pytest.mark.parametrize("parm", ["sitl-quad.parm", "sitl-rtk.parm", "sitl-gps.parm", "sitl-frame-x.parm"])
+@pytest.mark.parametrize("parm", ["sitl-quad.parm", "sitl-rtk.parm", "sitl-gps.parm", "sitl-frame-x.parm", "sitl-json.parm"])
 def test_the_sitl_parameter_files_set_the_same_things_on_every_firmware(parm):
     """The SITL-only files are loaded on any binary, so a setting renamed between releases is
     written under both names; each firmware then knows as many of the file's names as 4.8 does."""
