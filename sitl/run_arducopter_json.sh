@@ -6,7 +6,8 @@
 #        [--ardupilot-dir DIR] [--udp|--tcp] [--physics-rate HZ] [--truth-port P]
 #        [--start-perched TARGET] [--home LAT,LON,ALT,HDG] [--events-log FILE]
 #        [--fast-boot S] [--gcs HOST:PORT] [--wind N,E,D] [--gust STD[,TAU]] [--seed N]
-#        [--payload-kg M] [--target-offset DX,DY,DZ] [--position-source rtk|gps] [--wipe] [--dry]
+#        [--payload-kg M] [--target-offset DX,DY,DZ] [--position-source rtk|gps|extnav]
+#        [--mocap-port P] [--wipe] [--dry]
 #
 #   --speedup K        ArduPilot's --speedup (default 1); it runs at min(K, what the backend manages)
 #   --instance N       ArduPilot's -I N: JSON physics on udp 9002+10N, MAVLink ports +10N, own eeprom
@@ -27,7 +28,11 @@
 #                      the physics' (sparo-sim's options of the same names): wind and seeded gusts,
 #                      extra mass, a survey error (the targets moved, the mission file not)
 #   --position-source  rtk (default): the simulated GPS reports RTK fixed at 1 cm (sitl-rtk.parm);
-#                      gps: 1.5 m (sitl-gps.parm) - the position gate refuses that
+#                      gps: 1.5 m (sitl-gps.parm) - the position gate refuses that;
+#                      extnav: no GPS, EKF3 on external navigation (sparo-arducopter-mocap.parm,
+#                      sitl-extnav.parm): the backend serves the truth pose as a VRPN rigid body
+#                      "sparo" on tcp 127.0.0.1:P (--mocap-port, default 3883+10N) for the
+#                      companion to forward (sparo-mission run --mocap vrpn://127.0.0.1:P/sparo)
 #   --wipe             start ArduPilot from default parameters (eeprom.bin wiped)
 #   --dry              print the two commands instead of running them
 #
@@ -43,7 +48,7 @@ set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 source "$here/ardupilot_tree.sh"
-usage() { sed -n '5,32p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
+usage() { sed -n '5,37p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 die() { echo "run_arducopter_json.sh: $*" >&2; exit 2; }
 
 [[ $# -ge 2 ]] || usage
@@ -51,7 +56,7 @@ binary="$1"; mission="$2"; shift 2
 [[ -x "$binary" ]] || die "not an executable: $binary"
 [[ -f "$mission" ]] || die "no such mission file: $mission"
 
-speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs="" source=rtk
+speedup=1 instance=0 transport=udp rate=1200 truth_port="" perched="" wipe=0 dry=0 events_log="" fast_boot="" gcs="" source=rtk mocap_port=""
 physics_args=()   # passed to the backend as they are; it checks them (one line, exit 2)
 ardupilot_dir="${ARDUPILOT_DIR:-}"
 home="-35.363261,149.165230,584,0"   # ArduPilot's CMAC test field; heading 0 = nose north
@@ -72,7 +77,8 @@ while [[ $# -gt 0 ]]; do
     # as OPTION=VALUE for the backend: a value starting with "-" (a wind from the north) is not an option
     --wind|--gust|--seed|--payload-kg|--target-offset) physics_args+=("$1=${2:?$1 needs a value}"); shift ;;
     --wind=*|--gust=*|--seed=*|--payload-kg=*|--target-offset=*) physics_args+=("$1") ;;
-    --position-source) source="${2:?--position-source needs rtk or gps}"; shift ;;
+    --position-source) source="${2:?--position-source needs rtk, gps or extnav}"; shift ;;
+    --mocap-port) mocap_port="${2:?--mocap-port needs P}"; shift ;;
     --wipe) wipe=1 ;;
     --dry) dry=1 ;;
     -h|--help) usage ;;
@@ -81,7 +87,7 @@ while [[ $# -gt 0 ]]; do
   shift
 done
 [[ "$instance" =~ ^[0-9]+$ ]] || die "--instance must be a number"
-[[ "$source" == rtk || "$source" == gps ]] || { echo "$(basename "$0"): --position-source must be rtk or gps" >&2; exit 2; }
+[[ "$source" == rtk || "$source" == gps || "$source" == extnav ]] || { echo "$(basename "$0"): --position-source must be rtk, gps or extnav" >&2; exit 2; }
 [[ -z "$gcs" || "$gcs" =~ ^[^:]+:[0-9]+$ ]] || die "--gcs must be HOST:PORT"
 
 ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
@@ -91,7 +97,9 @@ ardupilot_dir="$(ardupilot_dir "$binary" "$ardupilot_dir")"
 # (AP_Param::load_defaults_file), and no name of one file exists on the other firmware
 # (tests/unit/test_param_names_on_firmware.py), so each binary takes its own and nothing else.
 ours="$here/params/sparo-arducopter.parm,$here/params/sparo-arducopter-legacy.parm"
-defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-json.parm,$here/params/sitl-$source.parm"   # later files override earlier ones
+source_files="$here/params/sitl-$source.parm"
+[[ "$source" == extnav ]] && source_files="$here/params/sparo-arducopter-mocap.parm,$source_files"
+defaults="$(copter_defaults "$ardupilot_dir" JSON),$ours,$here/params/sitl-json.parm,$source_files"   # later files override earlier ones
 for f in ${defaults//,/ }; do [[ -f "$f" ]] || die "missing parameter file: $f"; done
 
 if [[ "$transport" == tcp ]]; then
@@ -107,6 +115,7 @@ backend_cmd=("$python" -m sparo_sim.json_backend "$(cd "$(dirname "$mission")" &
 [[ -n "$perched" ]] && backend_cmd+=(--start-perched "$perched")
 [[ -n "$events_log" ]] && backend_cmd+=(--events-log "$(cd "$(dirname "$events_log")" && pwd)/$(basename "$events_log")")
 [[ -n "$fast_boot" ]] && backend_cmd+=(--fast-boot "$fast_boot")
+[[ "$source" == extnav ]] && backend_cmd+=(--mocap-port "${mocap_port:-$((3883 + 10 * instance))}")
 (( ${#physics_args[@]} )) && backend_cmd+=("${physics_args[@]}")
 # --rate: SITL's initial frame rate; it then follows the step of our timestamps anyway.
 sitl_cmd=("$(cd "$(dirname "$binary")" && pwd)/$(basename "$binary")" --model JSON --speedup "$speedup"

@@ -185,6 +185,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from sparo_mission import flight
     from sparo_mission.vehicle.serial_device import serial_device_problem
 
+    mocap = _mocap_config(args)
     problem = serial_device_problem(args.connect)   # before a log directory: no flight, no report
     if problem:
         _error(problem)
@@ -192,7 +193,24 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     extra = {"rehearsal": rehearse} if rehearse is not None else {}
     return asyncio.run(flight.run_mission(mission, args.connect, Path(args.log_dir or default_log_dir()),
-                                          configure_parameters=args.configure_params, **extra))
+                                          configure_parameters=args.configure_params, mocap=mocap, **extra))
+
+
+def _mocap_config(args: argparse.Namespace):
+    """`--mocap URL` and its options as a MocapConfig (None without --mocap); exit 2 on a bad one."""
+    given = [name for name in ("mocap_sigma", "mocap_rate") if getattr(args, name, None) is not None]
+    if args.mocap is None:
+        if given or args.mocap_axes != "zup":
+            raise _invalid([f"--{(given or ['mocap_axes'])[0].replace('_', '-')}: needs --mocap URL"])
+        return None
+    from sparo_mission.vehicle import mocap
+
+    try:
+        return mocap.parse_mocap_url(args.mocap, axes=args.mocap_axes,
+                                     rate_hz=args.mocap_rate if args.mocap_rate is not None else mocap.DEFAULT_RATE_HZ,
+                                     sigma_m=args.mocap_sigma if args.mocap_sigma is not None else mocap.DEFAULT_SIGMA_M)
+    except mocap.MocapError as exc:
+        raise _invalid([str(exc)]) from None
 
 
 def dry_run_options(args: argparse.Namespace) -> dict:
@@ -208,8 +226,6 @@ def dry_run_options(args: argparse.Namespace) -> dict:
     if args.gcs is not None:          # only when given: the keywords stay as they were without it
         opts["gcs"] = args.gcs
     if args.position_source is not None:
-        if args.vehicle == "arducopter" and args.position_source == "extnav":
-            raise _invalid(["--position-source: extnav is offered by --vehicle sim only (rtk or gps here)"])
         opts["sim_args"] = ["--position-source", args.position_source]
     problem = simulated_vehicle.dry_run_arguments_problem(**{k: v for k, v in opts.items() if k != "sim_args"})
     if problem:
@@ -352,6 +368,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: a difference fails preflight, exit 3, naming each parameter)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     _rehearse_options(p)
+    p.add_argument("--mocap", metavar="URL",
+                   help="forward a motion-capture rigid body to the vehicle as ODOMETRY for the whole flight: "
+                        "vicon://HOST/BODY, optitrack://HOST/BODY, qualisys://HOST/BODY, vrpn://HOST[:PORT]/BODY "
+                        "(docs/field-guide.md, Motion capture)")
+    p.add_argument("--mocap-axes", choices=("zup", "yup"), default="zup",
+                   help="the mocap's up axis: zup (Vicon, Qualisys, Motive set to Z up; default) or yup (Motive's default)")
+    p.add_argument("--mocap-sigma", type=float, default=None, metavar="M",
+                   help="the position sigma the mocap achieves [m] (default 0.002), sent as the covariance")
+    p.add_argument("--mocap-rate", type=float, default=None, metavar="HZ",
+                   help="forward at most this often (default 50, what EKF3 fuses)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("dry-run", help="fly the mission against the simulated ArduCopter (sparo-sim), "
@@ -374,7 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--position-source", choices=("rtk", "gps", "extnav"),
                    help="what the simulated vehicle reports about its position estimate: rtk (RTK fixed, 1 cm; "
                         "the default), gps (a plain 1.5 m fix: preflight refuses it, exit 3), extnav (external "
-                        "navigation; --vehicle sim only)")
+                        "navigation: with --vehicle arducopter, GPS off and the physics' truth served as a "
+                        "VRPN motion-capture rigid body that the mocap forwarder sends as ODOMETRY)")
     p.add_argument("--envelope", metavar="FILE", help="envelope for planner.max_contact_angle_deg: envelope")
     _rehearse_options(p)
     p.set_defaults(func=cmd_dry_run)

@@ -65,14 +65,17 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                       port: Any = None, planner: Any = None, echo: Echo | None = print_line,
                       control: bool = True, handle_signals: bool = True,
                       connect_timeout_s: float = 30.0, configure_parameters: bool = False,
-                      on_executor: Callable[[Any], None] | None = None, rehearsal: Any = None) -> ExitCode:
+                      on_executor: Callable[[Any], None] | None = None, rehearsal: Any = None,
+                      mocap: Any = None) -> ExitCode:
     """Fly `mission` over the vehicle at `connect_url`; writes flight.jsonl, summary.json,
     flight.tlog (own link only) and report.png/.html to `log_dir`. Returns the exit code of
     docs/conventions.md. Phases and events are shown by the live status view (stdout by default, else
     through `echo`). `configure_parameters`: set the vehicle's required parameters instead of
     failing preflight on a mismatch (dry runs; `run --configure-params`). `on_executor` (tests)
     gets the Executor before it runs. `rehearsal` (sparo_mission.rehearsal.Rehearsal): fly a
-    rehearsal instead of the perch (`--rehearse`): the approach to below each target, no contact."""
+    rehearsal instead of the perch (`--rehearse`): the approach to below each target, no contact. `mocap`
+    (vehicle/mocap.py MocapConfig): forward that motion capture rigid body to the vehicle as ODOMETRY
+    for as long as the link lives."""
     from sparo_mission.control.server import ControlServer
     from sparo_mission.execution.executor import Executor
     from sparo_mission.log.flightlog import FlightLog
@@ -111,7 +114,7 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
             from sparo_mission.vehicle.mavsdk_link import MavsdkLink
 
             port = MavsdkLink.for_mission(
-                mission, tlog_path=tlog_path,
+                mission, tlog_path=tlog_path, mocap=mocap,
                 on_status=(lambda text: say(f"{log.now_s():8.2f}  vehicle  {text}")) if say else None)
         ex = Executor(mission, port, log, planner, connect_url=connect_url,
                       connect_timeout_s=connect_timeout_s, observer=view, on_end=log_tlog,
@@ -157,6 +160,8 @@ async def run_mission(mission: Mission, connect_url: str, log_dir: Path | str | 
                 await port.close()
             except Exception:  # noqa: BLE001
                 pass
+            if getattr(port, "mocap_stats", None) is not None:
+                log.event("mocap", url=mocap.url, body=mocap.body, axes=mocap.axes, **port.mocap_stats)
         if own_planner and planner is not None:
             await loop.run_in_executor(None, planner.close)
         log.close()

@@ -284,3 +284,43 @@ def tilt_of_quat(q: Quat) -> float:
 def level_quat(yaw_rad: float) -> Quat:
     """Level attitude (no roll, no pitch) with heading yaw_rad, in the frame pair yaw is meant in."""
     return (math.cos(yaw_rad / 2.0), 0.0, 0.0, math.sin(yaw_rad / 2.0))
+
+
+# ---------------------------------------------------------------------------------------------
+# Motion capture (sparo_mission/vehicle/mocap.py, docs/field-guide.md "Motion capture")
+# ---------------------------------------------------------------------------------------------
+# A lab's mocap gives a rigid body's pose in its own world frame, in one of two conventions:
+# - "zup" (Vicon and Qualisys by default, OptiTrack Motive set to Z up): taken as the mission's
+#   ENU frame - the lab puts the mocap origin at the mission's origin, its x axis along the
+#   mission's x (east) and z up - with the rigid body's own axes FLU (x forward, z up, defined so
+#   in the mocap software with the vehicle level and its nose along the body's x);
+# - "yup" (Motive's default, and most VRPN streams from Motive): y up, x the same horizontal axis
+#   as above, z = x cross y (towards the mission's south); a rigid body made level in Motive has
+#   the same convention on its own axes (x forward, y up, z right).
+# Y-up turns into Z-up by +90 degrees about x: (x, y, z)_yup -> (x, -z, y)_enu, on both sides.
+MOCAP_AXES = ("zup", "yup")
+Q_ZUP_FROM_YUP: Quat = (_HALF_SQRT2, _HALF_SQRT2, 0.0, 0.0)
+
+
+def mocap_to_enu_flu(position_m: Iterable[float], q_world_body: Quat, axes: str = "zup") -> tuple[Vec3, Quat]:
+    """A mocap rigid body's pose (position in the mocap's world frame, attitude body -> world)
+    -> (position ENU, attitude FLU -> ENU). `axes`: "zup" (already ENU/FLU) or "yup"."""
+    x, y, z = (float(c) for c in position_m)
+    q = quat_normalize(q_world_body)
+    if axes == "zup":
+        return (x, y, z), q
+    if axes == "yup":
+        return (x, -z, y), quat_multiply(quat_multiply(Q_ZUP_FROM_YUP, q), quat_conjugate(Q_ZUP_FROM_YUP))
+    raise ValueError(f"mocap axes {axes!r}: expected one of {', '.join(MOCAP_AXES)}")
+
+
+def mocap_to_ned_frd(position_m: Iterable[float], q_world_body: Quat, axes: str = "zup") -> tuple[Vec3, Quat]:
+    """A mocap rigid body's pose -> (position NED, attitude FRD -> NED): what MAVLink's ODOMETRY
+    (frame MAV_FRAME_LOCAL_FRD, child MAV_FRAME_BODY_FRD) carries to ArduPilot."""
+    p_enu, q_enu_flu = mocap_to_enu_flu(position_m, q_world_body, axes)
+    return enu_to_ned(p_enu), quat_flu_enu_to_frd_ned(q_enu_flu)
+
+
+def world_to_body(q_world_body: Quat, v_world: Iterable[float]) -> Vec3:
+    """A world vector in the body's axes: R(q)^T v (e.g. a NED velocity as ODOMETRY's FRD vx, vy, vz)."""
+    return quat_rotate(quat_conjugate(q_world_body), v_world)

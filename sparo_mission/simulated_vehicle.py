@@ -49,6 +49,7 @@ ARDUCOPTER_STOP_TIMEOUT_S = 20.0     # the script stops ArduPilot, then the back
 # heartbeats in simulated time (run_arducopter_json.sh --fast-boot). EKF3 uses GPS at ~41 s.
 ARDUCOPTER_BOOT_SPEEDUP = 10.0
 ARDUCOPTER_FAST_BOOT_S = 30.0
+SIM_MOCAP_BODY = "sparo"            # the rigid body sparo_sim.json_backend --mocap-port serves
 SIM_EVENTS_LOG = "sim-events.jsonl"  # the simulator's gripper/collision events (truth, for reports)
 VEHICLES = ("sim", "arducopter")
 
@@ -150,9 +151,19 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     stop_timeout_s = 5.0
     events_log = log_dir / SIM_EVENTS_LOG
     gcs_args = ["--gcs", str(gcs)] if gcs else []
+    mocap = None
     if vehicle == "arducopter":
+        mocap_args: list[str] = []
+        if _position_source(sim_args) == "extnav":
+            # the physics' truth as a VRPN rigid body, forwarded by the same code as a lab's mocap
+            from sparo_mission.vehicle.mocap import parse_mocap_url
+
+            mocap_port = free_loopback_port(socket.SOCK_STREAM)
+            mocap_args = ["--mocap-port", str(mocap_port)]
+            mocap = parse_mocap_url(f"vrpn://127.0.0.1:{mocap_port}/{SIM_MOCAP_BODY}")
         cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
-                                      instance=instance, extra=[*sim_args, *gcs_args, "--events-log", str(events_log)])
+                                      instance=instance, extra=[*sim_args, *mocap_args, *gcs_args,
+                                                                "--events-log", str(events_log)])
         # a fresh vehicle for every dry run (--wipe), its eeprom, logs and backend log kept here
         env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable),   # the venv has sparo_sim
                "SPARO_SITL_RUN_DIR": str(log_dir / "sitl")}
@@ -197,10 +208,18 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
             return ExitCode.VEHICLE_UNUSABLE
         return await flight.run_mission(mission, url, log_dir, echo=echo,
                                  connect_timeout_s=connect_timeout_s, handle_signals=handle_signals,
-                                 control=control, configure_parameters=True, rehearsal=rehearsal)
+                                 control=control, configure_parameters=True, rehearsal=rehearsal,
+                                 mocap=mocap)
     finally:
         await asyncio.get_running_loop().run_in_executor(None, stop_process, sim, stop_timeout_s)
         sim_log.close()
+
+
+def _position_source(sim_args: Sequence[str]) -> str | None:
+    args = [str(a) for a in sim_args]
+    if "--position-source" in args[:-1]:
+        return args[args.index("--position-source") + 1]
+    return None
 
 
 def _last_line(path: Path) -> str:

@@ -86,7 +86,8 @@ class JsonBackend:
                  send_battery: bool = True, send_wind: bool = True,
                  reset_physics: Callable[[object], None] | None = None,
                  truth_port: int | None = None, truth_host: str = "127.0.0.1",
-                 events_log: str | None = None, fast_boot_s: float | None = None) -> None:
+                 events_log: str | None = None, fast_boot_s: float | None = None,
+                 mocap_port: int | None = None, mocap_body: str = "sparo") -> None:
         if not physics_rate_hz > 10.0:  # SIM_JSON only advances its clock for steps under 0.1 s
             raise ValueError("physics_rate_hz must be above 10 Hz: ArduPilot ignores steps of 0.1 s or more")
         if physics_rate_hz < 400.0:
@@ -118,6 +119,12 @@ class JsonBackend:
         if truth_port is not None:
             from sparo_sim.truth import TruthServer
             self.truth = TruthServer(self, truth_host, truth_port)
+        # A motion-capture system made of the truth (sparo_sim.mocap_vrpn): VRPN on tcp mocap_port.
+        self.mocap = None
+        if mocap_port is not None:
+            from sparo_sim.mocap_vrpn import TruthMocap, VrpnTrackerServer
+
+            self.mocap = TruthMocap(VrpnTrackerServer(mocap_body, mocap_port))
         self.events = None
         if events_log:
             from sparo_sim.event_log import EventLog
@@ -137,6 +144,8 @@ class JsonBackend:
         self.sock.close()
         if self.truth is not None:
             self.truth.close()
+        if self.mocap is not None:
+            self.mocap.close()
         if self.events is not None:
             self.events.close()
 
@@ -264,6 +273,8 @@ class JsonBackend:
         self.stats.frames_stepped += 1
         if self.events is not None:
             self.events.poll()
+        if self.mocap is not None:
+            self.mocap.poll(self.timestamp_s, ph)
 
     def reply_line(self) -> bytes:
         """The physics state as ArduPilot's JSON line (sanitised: never NaN)."""
@@ -391,7 +402,7 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
                      faults: Sequence[str] = (), motor_model: MotorModel | None = None, port: int | None = None,
                      should_stop: Callable[[], bool] | None = None, handle_signals: bool = True,
                      events_log: str | None = None, fast_boot_s: float | None = None,
-                     gust: tuple[float, float] = (0.0, 2.0)) -> int:
+                     gust: tuple[float, float] = (0.0, 2.0), mocap_port: int | None = None) -> int:
     """Build the physics from the mission and serve ArduPilot until SIGINT/SIGTERM (or
     ``should_stop()``). Returns a process exit code (0 = clean stop, 2 = cannot start)."""
     try:
@@ -400,7 +411,7 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
         backend = JsonBackend(physics, instance=instance, port=port, physics_rate_hz=physics_rate_hz,
                               motor_model=motor_model, send_battery=send_battery,
                               reset_physics=start_state, truth_port=truth_port, events_log=events_log,
-                              fast_boot_s=fast_boot_s)
+                              fast_boot_s=fast_boot_s, mocap_port=mocap_port)
         for spec in faults:  # only grip-no-close / grip-no-open / wind act on the physics
             backend.faults.add(spec)
     except (OSError, ValueError, KeyError) as exc:  # FaultSpecError is a ValueError
@@ -414,6 +425,8 @@ def run_json_backend(mission_path=None, instance: int = 0, physics_rate_hz: floa
             previous[sig] = signal.signal(sig, lambda *_: stop.append(True))
     hover_pwm = backend.motor_model.pwm_for_thrust_fraction(physics.frame.hover_thrust_fraction)
     truth = f", truth on udp:127.0.0.1:{truth_port}" if truth_port is not None else ""
+    if mocap_port is not None:
+        truth += f", mocap (VRPN rigid body 'sparo') on tcp:127.0.0.1:{backend.mocap.server.port}"
     print(f"sparo-sim: ArduPilot JSON backend listening on udp:{backend.address[0]}:{backend.address[1]} "
           f"(instance {instance}), fixed step 1/{physics_rate_hz:g} s, hover ~{hover_pwm:.0f} us, "
           f"origin at the {origin}{truth}", flush=True)
@@ -474,7 +487,7 @@ def main_from_args(args: argparse.Namespace) -> int:
                             origin="ground" if args.ground_origin else "vehicle",
                             send_battery=not args.no_battery, faults=getattr(args, "fault", None) or (),
                             events_log=getattr(args, "events_log", None),
-                            fast_boot_s=args.fast_boot, gust=gust)
+                            fast_boot_s=args.fast_boot, gust=gust, mocap_port=getattr(args, "mocap_port", None))
 
 
 def _parse_wind(text: str) -> tuple[float, float, float]:
@@ -501,6 +514,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grip-no-close, grip-no-open, wind:N,E,D[,STD[,TAU]] (repeatable)")
     p.add_argument("--seed", type=int, default=0, metavar="N")
     p.add_argument("--events-log", metavar="FILE", help="gripper/collision events as JSON lines")
+    p.add_argument("--mocap-port", type=int, metavar="P",
+                   help="serve the truth pose as a motion-capture system: VRPN rigid body 'sparo' on tcp:127.0.0.1:P")
     add_arguments(p)
     return p
 

@@ -151,6 +151,8 @@ def _extnav_accuracy(extnav: ExtNavStream | None) -> tuple[float, str | None, st
         return math.nan, None, "stream not seen on this link (judged by the EKF alone)"
     described = (f"{extnav.rate_hz:.0f} Hz, {extnav.age_s * 1e3:.0f} ms old"
                  + (f", sigma {extnav.sigma_m:.3f} m" if math.isfinite(extnav.sigma_m) else ""))
+    if not math.isfinite(extnav.age_s):
+        return extnav.sigma_m, "nothing sent yet", described.replace("inf ms old", "none")
     if extnav.age_s > EXTNAV_MAX_AGE_S:
         return extnav.sigma_m, f"stale ({extnav.age_s:.2f} s since the last message)", described
     if extnav.rate_hz < EXTNAV_MIN_RATE_HZ:

@@ -48,6 +48,7 @@ from sparo_mission.vehicle.mavsdk_link import readiness
 from sparo_mission.vehicle.mavsdk_link.modes import ModeTracker
 from sparo_mission.vehicle.mavsdk_link.parameters import ParameterStore
 from sparo_mission.vehicle.mavsdk_link.telemetry import TelemetryCache
+from sparo_mission.vehicle.mocap import MocapConfig
 from sparo_mission.vehicle.port import VehicleError
 from sparo_mission.vehicle.send_timing import SendTimer, SendTiming
 from sparo_mission.vehicle.setpoint_check import Box, SetpointCheck, mission_geofence
@@ -134,6 +135,8 @@ class MavsdkLink:
         clock: Callable[[], float] = time.monotonic,
         tlog_path: str | Path | None = None,   # record the whole link as a .tlog (MAVProxy/QGC format)
         position_tolerance_m: float = PerchSettings.position_tolerance_m,   # the position gate's bound
+        mocap: MocapConfig | None = None,      # forward this mocap rigid body as ODOMETRY (vehicle/mocap.py)
+        mocap_source=None,                     # tests: a MocapSource instead of the motioncapture library
     ) -> None:
         self.limits = limits
         self.safety = safety
@@ -178,6 +181,11 @@ class MavsdkLink:
         self._send_in_executor = False
         self._send_pool: concurrent.futures.ThreadPoolExecutor | None = None
         self._hold_message: MavlinkMessage | None = None
+
+        self.mocap = mocap
+        self._mocap_source = mocap_source
+        self._mocap_link = None
+        self.mocap_stats: dict | None = None         # the forwarder's counts, after close()
 
     @classmethod
     def for_mission(cls, mission: Mission, *, geofence_margin_m: float = 2.0, **kwargs) -> MavsdkLink:
@@ -252,6 +260,8 @@ class MavsdkLink:
         self._hold_message = _message("COMMAND_LONG", self.target_sysid,
                                       wire.set_mode_fields(self.target_sysid, "BRAKE"))
         self.telemetry.subscribe(self._telemetry_plugin, self._direct)
+        if self.mocap is not None:
+            self._start_mocap(raw_system)
         self._tasks.append(self._loop.create_task(self._watch_connection(), name="mavsdk-connection"))
         self._tasks.append(self._loop.create_task(self._send_heartbeats(), name="mavsdk-heartbeats"))
         await self._request_streams()
@@ -259,6 +269,26 @@ class MavsdkLink:
         await self._wait_for(lambda: self.modes.known, 3.0,
                              f"connected to {url} but no HEARTBEAT from the autopilot's component 1")
         self._status(f"mode {self.modes.mode}, {'armed' if self.telemetry.armed else 'disarmed'}")
+
+    def _start_mocap(self, raw_system) -> None:
+        """The mocap forwarder, for as long as the link lives: the EKF needs external navigation
+        from boot (to align and to set its origin) until after landing."""
+        from sparo_mission.vehicle.mavsdk_link.mocap_link import MocapLink
+        from sparo_mission.vehicle.mocap import MocapError
+        from sparo_mission.vehicle.position_source import EKF_POS_HORIZ_ABS
+
+        def ekf_has_origin() -> bool:
+            report = self.telemetry.ekf_report
+            return report is not None and bool(report[1].flags & EKF_POS_HORIZ_ABS)
+
+        try:
+            self._mocap_link = MocapLink(self.mocap, raw_system, self._direct, self.target_sysid,
+                                         on_status=self._status, ekf_has_origin=ekf_has_origin,
+                                         clock=self._clock, source=self._mocap_source)
+            self._mocap_link.start()
+        except MocapError as exc:
+            raise VehicleError(str(exc)) from exc
+        self.telemetry.extnav_forwarded = self._mocap_link.forwarder.stream
 
     async def _first_autopilot(self, timeout_s: float):
         """mavsdk.asyncio.Mavsdk.first_autopilot on the synchronous core (that one builds its own
@@ -357,6 +387,10 @@ class MavsdkLink:
         self._tasks.clear()
         self.telemetry.unsubscribe_all()
         loop = asyncio.get_running_loop()
+        if self._mocap_link is not None:     # its thread calls MAVSDK: stopped before MAVSDK goes
+            mocap_link, self._mocap_link = self._mocap_link, None
+            await loop.run_in_executor(None, mocap_link.close)
+            self.mocap_stats = mocap_link.forwarder.stats.as_dict()
         # Calls still inside MAVSDK end first (each is bounded by MAVSDK's own timeouts and
         # retries, ~1-3 s; a cancelled task does not stop its thread), then MAVSDK goes.
         for pool in (self._send_pool, self._calls):

@@ -68,6 +68,9 @@ class TelemetryCache:
         self.extnav_stamps: collections.deque[float] = collections.deque(maxlen=50)
         self.extnav_sigma_m = math.nan
         self.throttle_report: tuple[float, float] | None = None   # (arrival, VFR_HUD throttle 0..1)
+        # Our own mocap forwarder (vehicle/mocap.py) sends on this link, so its messages never come
+        # back to it: the forwarder reports its stream's rate, age and sigma itself.
+        self.extnav_forwarded: Callable[[], ps.ExtNavStream | None] | None = None
         self.position_sources: tuple[int | None, int | None] | None = None   # EK3_SRC1_POSXY, _POSZ
         self.position_tolerance_m: float | None = None
         self._verdict: str | None = None
@@ -227,7 +230,9 @@ class TelemetryCache:
             t_s, g = self.gps_report
             gps = ps.GpsFix(g.fix_type, g.h_acc_m, g.v_acc_m, age_s=now_s - t_s)
         stamps = list(self.extnav_stamps)
-        if stamps:
+        if self.extnav_forwarded is not None:
+            extnav = self.extnav_forwarded()
+        elif stamps:
             span_s = stamps[-1] - stamps[0]
             rate_hz = (len(stamps) - 1) / span_s if len(stamps) > 1 and span_s > 0 else 0.0
             extnav = ps.ExtNavStream(rate_hz=rate_hz, age_s=now_s - stamps[-1], sigma_m=self.extnav_sigma_m)
