@@ -225,9 +225,13 @@ def dry_run_options(args: argparse.Namespace) -> dict:
             "speedup": args.speedup}
     if args.gcs is not None:          # only when given: the keywords stay as they were without it
         opts["gcs"] = args.gcs
+    if args.instance is not None:
+        if args.vehicle != "arducopter" or args.instance < 0:
+            raise _invalid([f"--instance {args.instance}: needs --vehicle arducopter and a number >= 0"])
+        opts["instance"] = args.instance
     if args.position_source is not None:
         opts["sim_args"] = ["--position-source", args.position_source]
-    problem = simulated_vehicle.dry_run_arguments_problem(**{k: v for k, v in opts.items() if k != "sim_args"})
+    problem = simulated_vehicle.dry_run_arguments_problem(**{k: v for k, v in opts.items() if k not in ("sim_args", "instance")})
     if problem:
         raise _invalid([problem])
     return opts
@@ -397,6 +401,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also send the vehicle's MAVLink to a ground station there (MAVProxy, QGroundControl "
                         "listening with udpin, e.g. 127.0.0.1:14550), which can command it too; a mode change "
                         "from there is a pilot override (exit 4)")
+    p.add_argument("--instance", type=int, metavar="N",
+                   help="ArduCopter SITL's -I N: its ports +10 N, to fly beside other SITL instances (default 0)")
     p.add_argument("--position-source", choices=("rtk", "gps", "extnav"),
                    help="what the simulated vehicle reports about its position estimate: rtk (RTK fixed, 1 cm; "
                         "the default), gps (a plain 1.5 m fix: preflight refuses it, exit 3), extnav (external "

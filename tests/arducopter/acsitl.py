@@ -114,11 +114,13 @@ def read_all_params(port: int, timeout_s: float = 60.0) -> dict[str, tuple[float
         m.close()
 
 
-def dry_run(binary: Path, mission: Path, log_dir: Path, timeout_s: float = 600.0) -> subprocess.CompletedProcess:
+def dry_run(binary: Path, mission: Path, log_dir: Path, timeout_s: float = 600.0,
+            extra: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
     """`sparo-mission dry-run MISSION --vehicle arducopter`: the real flight code over our physics."""
     exe = Path(sys.executable).parent / "sparo-mission"
     return subprocess.run([str(exe), "dry-run", str(mission), "--vehicle", "arducopter", "--arducopter", str(binary),
-                           "--log-dir", str(log_dir)], cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+                           "--log-dir", str(log_dir), *extra], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout_s)
 
 
 def run_on(url: str, mission: Path, log_dir: Path, timeout_s: float = 600.0) -> subprocess.CompletedProcess:

@@ -1,0 +1,30 @@
+"""The shipped motion-capture parameter file: every name exists on ArduCopter 4.8, and it sets
+EKF3 on external navigation with the GPS off."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from sparo_mission.vehicle.required_params import read_parm_file
+
+ROOT = Path(__file__).resolve().parents[2]
+PARAMS_48 = json.loads((ROOT / "tests" / "data" / "arducopter-4.8-params.json").read_text())["types"]
+# VISO_TYPE's sub-parameters exist only once VISO_TYPE > 0 and the autopilot rebooted, so the full
+# list above (VISO_TYPE 0) lacks them; these were read back from ArduCopter 4.8 SITL (64a9c787)
+# booted with sparo-arducopter-mocap.parm (PARAM_VALUE in a dry run's flight.tlog).
+VISO_48 = {"VISO_DELAY_MS", "VISO_ORIENT", "VISO_POS_M_NSE", "VISO_POS_X", "VISO_POS_Y", "VISO_POS_Z",
+           "VISO_QUAL_MIN", "VISO_SCALE", "VISO_TYPE", "VISO_VEL_M_NSE", "VISO_YAW_M_NSE"}
+
+
+def test_every_name_of_the_mocap_files_exists_on_arducopter_48():
+    for name in ("sparo-arducopter-mocap.parm", "sitl-extnav.parm"):
+        values = read_parm_file(ROOT / "sitl" / "params" / name)
+        unknown = [n for n in values if n not in PARAMS_48 and n not in VISO_48]
+        assert values and not unknown, (name, unknown)
+
+
+def test_the_mocap_file_puts_ekf3_on_external_navigation_with_the_gps_off():
+    v = read_parm_file(ROOT / "sitl" / "params" / "sparo-arducopter-mocap.parm")
+    assert v["EK3_SRC1_POSXY"] == v["EK3_SRC1_POSZ"] == v["EK3_SRC1_YAW"] == 6
+    assert v["VISO_TYPE"] == 1 and v["GPS1_TYPE"] == 0 and v["AHRS_EKF_TYPE"] == 3
+    assert 0.01 <= v["VISO_POS_M_NSE"] <= 0.1      # EKF3's floor; above it, the perch tolerance's scale
