@@ -126,11 +126,37 @@ def test_dry_run_position_source_reaches_the_simulated_vehicle(monkeypatch, tmp_
                      "--log-dir", str(tmp_path / "log")]) == 0
     (_, sim), (_, arducopter) = fake.calls
     assert sim["sim_args"] == ["--position-source", "gps"] and arducopter["sim_args"] == ["--position-source", "rtk"]
-    # ArduCopter SITL has no external-navigation source here: one line, exit 2, nothing started
+    # ArduCopter SITL flies external navigation too: GPS off, the truth forwarded as motion capture
     assert cli.main(["dry-run", "--vehicle", "arducopter", "--arducopter", str(exe), "--position-source",
-                     "extnav"]) == ExitCode.INVALID_INPUT
+                     "extnav", "--instance", "7", "--log-dir", str(tmp_path / "log")]) == 0
+    _, extnav = fake.calls[2]
+    assert extnav["sim_args"] == ["--position-source", "extnav"] and extnav["instance"] == 7
+    # --instance is ArduCopter SITL's: one line, exit 2, nothing started
+    assert cli.main(["dry-run", "--instance", "3"]) == ExitCode.INVALID_INPUT
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "extnav is offered by --vehicle sim only" in err[0] and len(fake.calls) == 2
+    assert len(err) == 1 and "--instance 3: needs --vehicle arducopter" in err[0] and len(fake.calls) == 3
+
+
+def test_run_mocap_options_reach_the_flight_and_bad_ones_are_one_line_exit_2(monkeypatch, tmp_path, capsys):
+    calls = []
+
+    async def fake_run_mission(mission, url, log_dir, **kwargs):
+        calls.append(kwargs)
+        return ExitCode.OK
+
+    monkeypatch.setattr(flight, "run_mission", fake_run_mission)
+    base = ["run", str(default_mission_path()), "--connect", "udpin://127.0.0.1:14999", "--log-dir", str(tmp_path)]
+    assert cli.main([*base, "--mocap", "optitrack://10.0.0.5/sparo", "--mocap-axes", "yup", "--mocap-sigma", "0.004"]) == 0
+    m = calls[0]["mocap"]
+    assert (m.system, m.host, m.body, m.axes, m.sigma_m) == ("optitrack", "10.0.0.5", "sparo", "yup", 0.004)
+    assert cli.main(base) == 0 and calls[1]["mocap"] is None
+    for extra, words in ((["--mocap", "vicon://10.0.0.1"], "the rigid body's name is the path"),
+                         (["--mocap-rate", "30"], "--mocap-rate: needs --mocap URL"),
+                         (["--mocap", "vicon://h/b", "--mocap-rate", "200"], "--mocap-rate 200: must be 10 to 100 Hz")):
+        assert cli.main([*base, *extra]) == ExitCode.INVALID_INPUT
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+    assert len(calls) == 2
 
 
 def test_dry_run_unknown_vehicle_is_an_argparse_error_exit_2(monkeypatch, capsys):
