@@ -102,8 +102,49 @@ def _gcs_sysid_param(gcs_sysid: int) -> RequiredParam:
         f"(sparo-mission = sysid {gcs_sysid}), so the autopilot reacts if this process dies")
 
 
-def table(gcs_sysid: int = 1) -> list[RequiredParam]:
-    """Every parameter we rely on. `gcs_sysid`: the companion's MAVLink system id (SafetySettings)."""
+def mocap_table() -> list[RequiredParam]:
+    """Motion capture as the position source (`run --mocap`, vehicle/mocap.py): EKF3 on external
+    navigation, GPS off - sitl/params/sparo-arducopter-mocap.parm. Measured on ArduCopter 4.8 SITL
+    (docs/position-source.md). VISO_TYPE and GPS1_TYPE act at boot: set, then reboot."""
+    ext = "external navigation (6): the ODOMETRY that sparo-mission forwards from the mocap"
+    return [
+        RequiredParam("AHRS_EKF_TYPE", None, 3, "the attitude and position come from EKF3, the estimator "
+                      "with external-navigation sources (EK3_SRC*)"),
+        RequiredParam("EK3_ENABLE", None, 1, "EKF3 running (AHRS_EKF_TYPE 3 needs it)"),
+        RequiredParam("EK3_SRC1_POSXY", None, 6, f"horizontal position from {ext}"),
+        RequiredParam("EK3_SRC1_POSZ", None, 6, f"height from {ext}"),
+        RequiredParam("EK3_SRC1_YAW", None, 6, f"yaw from {ext} (indoors a compass is disturbed)"),
+        RequiredParam("EK3_SRC1_VELXY", None, 0,
+                      "no velocity source: the ODOMETRY velocity is a difference of two frames stamped "
+                      "on arrival, whose jitter on a busy companion raised EKF3's velocity test ratio "
+                      "to 0.6 in the approach on SITL (the gate refused); 50 Hz positions suffice",
+                      required=False),
+        RequiredParam("EK3_SRC1_VELZ", None, 0, "no vertical velocity source either (as EK3_SRC1_VELXY)",
+                      required=False),
+        RequiredParam("VISO_TYPE", None, 1, "the external navigation comes over MAVLink (1). Needs a reboot"),
+        RequiredParam("GPS1_TYPE", "GPS_TYPE", 0,
+                      "GPS off: indoors it has no fix; sparo-mission sets the EKF origin itself "
+                      "(SET_GPS_GLOBAL_ORIGIN). Needs a reboot", required=False),
+        RequiredParam("VISO_POS_M_NSE", None, 0.05,
+                      "how far EKF3 trusts the mocap's position (it takes the larger of this and the "
+                      "covariance sent). Default 0.2 (visual odometry): the estimate lagged the mocap by "
+                      "11 cm for seconds after the claws' catch; 0.01 made the vertical test ratio 3.1 "
+                      "in a climb (the gate refused). Measured on SITL", required=False, unit="m",
+                      ok=_between(0.01, 0.1), expect="0.01 to 0.1"),
+        RequiredParam("VISO_YAW_M_NSE", None, 0.05, "how far EKF3 trusts the mocap's yaw",
+                      required=False, unit="rad"),
+        RequiredParam("VISO_DELAY_MS", None, 10,
+                      "capture to arrival at the companion (a mocap frame on the network: a few ms) plus "
+                      "the forwarding (p50 0.4 ms, p99 3.7 ms on SITL: flight.jsonl's mocap event)",
+                      required=False, unit="ms"),
+    ]
+
+
+def table(gcs_sysid: int = 1, mocap: bool = False) -> list[RequiredParam]:
+    """Every parameter we rely on. `gcs_sysid`: the companion's MAVLink system id (SafetySettings);
+    `mocap`: with motion capture as the position source (`mocap_table()`)."""
+    if mocap:
+        return table(gcs_sysid) + mocap_table()
     stream = "the link also requests this with SET_MESSAGE_INTERVAL after every connect"
     rows = [
         # -- guided-mode setpoints -------------------------------------------------------------
@@ -220,10 +261,10 @@ def _lookup(values: Mapping[str, float], name: str, legacy: str | None,
     return None
 
 
-def names_to_read(gcs_sysid: int = 1, include_advisory: bool = False) -> list[str]:
+def names_to_read(gcs_sysid: int = 1, include_advisory: bool = False, mocap: bool = False) -> list[str]:
     """Both namings of every parameter to fetch; a vehicle answers one of each pair."""
     out: list[str] = []
-    for p in table(gcs_sysid):
+    for p in table(gcs_sysid, mocap):
         if p.required or include_advisory:
             out.append(p.name)
             if p.legacy:
@@ -236,7 +277,7 @@ def _fmt(v: float) -> str:
 
 
 def check_params(read: Mapping[str, float], *, gcs_sysid: int = 1,
-                 include_advisory: bool = False) -> list[str]:
+                 include_advisory: bool = False, mocap: bool = False) -> list[str]:
     """One message per parameter that is missing or differs; [] when all are as we need.
 
     `read`: parameter name -> value as read from the vehicle, with whichever naming it has
@@ -245,12 +286,13 @@ def check_params(read: Mapping[str, float], *, gcs_sysid: int = 1,
     values = {str(k): float(v) for k, v in read.items()}
     # Predicates that look at another parameter read it in the 4.8 naming.
     normalised = dict(values)
-    for p in table(gcs_sysid):
+    rows = table(gcs_sysid, mocap)
+    for p in rows:
         found = _lookup(values, p.name, p.legacy, p.legacy_scale)
         if found:
             normalised[p.name] = found[2]
     problems: list[str] = []
-    for p in table(gcs_sysid):
+    for p in rows:
         if not (p.required or include_advisory):
             continue
         found = _lookup(values, p.name, p.legacy, p.legacy_scale)
@@ -302,13 +344,33 @@ def parm_text(legacy: bool = False, gcs_sysid: int = 1) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_parm_files(directory: str | Path) -> tuple[Path, Path]:
+def mocap_parm_text() -> str:
+    """sitl/params/sparo-arducopter-mocap.parm: `mocap_table()`, loaded after the main file."""
+    lines = [
+        "# sparo-mission: motion capture (Vicon, OptiTrack, Qualisys, VRPN) as the position source:",
+        "# MAVLink external navigation, the ODOMETRY of `sparo-mission run --mocap URL`. 4.8 names",
+        "# (before 4.8 the same, except GPS1_TYPE: GPS_TYPE). Load it AFTER sparo-arducopter.parm",
+        "# (or -legacy.parm), then REBOOT: VISO_TYPE and GPS1_TYPE act at boot. Generated from",
+        "# sparo_mission/vehicle/required_params.py (mocap_table); docs/field-guide.md, section 4a.",
+    ]
+    for p in mocap_table():
+        tag = "" if p.required else "[advisory] "
+        unit = f"[{p.unit}] " if p.unit else ""
+        lines.append("")
+        lines += textwrap.wrap(f"{unit}{tag}{p.reason}", width=PARM_LINE_MAX_CHARS - 1,
+                               initial_indent="# ", subsequent_indent="#   ", break_on_hyphens=False)
+        lines.append(f"{p.name} {_fmt(p.value)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_parm_files(directory: str | Path) -> tuple[Path, Path, Path]:
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    new, old = d / "sparo-arducopter.parm", d / "sparo-arducopter-legacy.parm"
+    new, old, mocap = d / "sparo-arducopter.parm", d / "sparo-arducopter-legacy.parm", d / "sparo-arducopter-mocap.parm"
     new.write_text(parm_text(legacy=False), encoding="utf-8")
     old.write_text(parm_text(legacy=True), encoding="utf-8")
-    return new, old
+    mocap.write_text(mocap_parm_text(), encoding="utf-8")
+    return new, old, mocap
 
 
 def read_parm_file(path: str | Path) -> dict[str, float]:
@@ -326,7 +388,7 @@ def read_parm_file(path: str | Path) -> dict[str, float]:
 
 def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="write or check sparo-mission's ArduCopter .parm files")
-    ap.add_argument("--write", metavar="DIR", help="(re)generate the two .parm files in DIR")
+    ap.add_argument("--write", metavar="DIR", help="(re)generate the three .parm files in DIR")
     ap.add_argument("--check", metavar="PARM", help="check a vehicle's saved parameter file")
     args = ap.parse_args(argv)
     if args.write:

@@ -19,7 +19,7 @@ def _events(log_dir, name):
 def test_the_default_mission_perches_on_forwarded_motion_capture_with_gps_off(arducopter, tmp_path):
     log = tmp_path / "log"
     proc = dry_run(arducopter, ROOT / "missions" / "branch.yaml", log, timeout_s=900,
-                   extra=("--position-source", "extnav"))
+                   extra=("--position-source", "extnav", "--instance", "9"))   # beside other SITLs
     checks = {e["check"]: e for e in _events(log, "preflight_check")}
     position = checks["position"]
     assert position["ok"] and "external navigation (EK3_SRC1_POSXY 6)" in position["detail"], position

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from sparo_mission.vehicle import required_params as rp
+from sparo_mission.vehicle.mavsdk_link import readiness
 from sparo_mission.vehicle.required_params import read_parm_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,3 +30,24 @@ def test_the_mocap_file_puts_ekf3_on_external_navigation_with_the_gps_off():
     assert v["EK3_SRC1_POSXY"] == v["EK3_SRC1_POSZ"] == v["EK3_SRC1_YAW"] == 6
     assert v["VISO_TYPE"] == 1 and v["GPS1_TYPE"] == 0 and v["AHRS_EKF_TYPE"] == 3
     assert 0.01 <= v["VISO_POS_M_NSE"] <= 0.1      # EKF3's floor; above it, the perch tolerance's scale
+
+
+def test_the_mocap_file_is_generated_from_the_table():
+    assert (ROOT / "sitl" / "params" / "sparo-arducopter-mocap.parm").read_text(encoding="utf-8") \
+        == rp.mocap_parm_text(), "regenerate: python -m sparo_mission.vehicle.required_params --write sitl/params"
+
+
+def test_with_mocap_preflight_requires_external_navigation_and_configure_would_set_it():
+    main = read_parm_file(ROOT / "sitl" / "params" / "sparo-arducopter.parm")
+    both = {**main, **read_parm_file(ROOT / "sitl" / "params" / "sparo-arducopter-mocap.parm")}
+    assert rp.check_params(both, mocap=True, include_advisory=True) == []
+    # a vehicle set up for RTK GPS: the main checks pass, the mocap ones name what is wrong
+    gps = {**both, "EK3_SRC1_POSXY": 3, "EK3_SRC1_POSZ": 1, "EK3_SRC1_YAW": 1, "VISO_TYPE": 0, "GPS1_TYPE": 1}
+    assert rp.check_params(gps) == []
+    problems = rp.check_params(gps, mocap=True)
+    assert [p.split(" ", 1)[0] for p in problems] == ["EK3_SRC1_POSXY", "EK3_SRC1_POSZ", "EK3_SRC1_YAW", "VISO_TYPE"]
+    assert problems[0].startswith("EK3_SRC1_POSXY = 3, expected 6: horizontal position from external navigation")
+    checks = {c.name: c.ok for c in readiness.parameter_checks(gps, 1, mocap=True)}
+    assert checks["param VISO_TYPE"] is False and checks["param GUID_OPTIONS"] is True
+    shipped = dict(readiness.shipped_values(gps, 1, mocap=True))
+    assert shipped["EK3_SRC1_POSXY"] == 6 and shipped["VISO_TYPE"] == 1

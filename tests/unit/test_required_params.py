@@ -26,7 +26,8 @@ def test_parm_files_are_generated_from_the_table(legacy):
         "regenerate: python -m sparo_mission.vehicle.required_params --write sitl/params"
 
 
-@pytest.mark.parametrize("name", ["sparo-arducopter.parm", "sparo-arducopter-legacy.parm"])
+@pytest.mark.parametrize("name", ["sparo-arducopter.parm", "sparo-arducopter-legacy.parm",
+                                  "sparo-arducopter-mocap.parm"])
 def test_every_value_has_a_reason_on_comment_lines_above_it(name):
     lines = (PARAMS / name).read_text().splitlines()
     for i, line in enumerate(lines):

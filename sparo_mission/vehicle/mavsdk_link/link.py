@@ -155,7 +155,7 @@ class MavsdkLink:
                                         require_global_position=require_global_position, on_status=self._status)
         self.telemetry.on_mode_change = self._on_mode_change
         self.position_tolerance_m = float(position_tolerance_m)
-        self.parameters = ParameterStore(self.sysid, on_status=self._status)
+        self.parameters = ParameterStore(self.sysid, on_status=self._status, mocap=mocap is not None)
 
         self._mavsdk: Mavsdk | None = None
         self._system: System | None = None
@@ -503,7 +503,7 @@ class MavsdkLink:
         except Exception as exc:  # a failed read is a failed check, not a crash
             report.checks.append(PreflightCheck("parameters", False, f"cannot read parameters: {exc}"))
         else:
-            report.checks.extend(readiness.parameter_checks(self.params, self.sysid))
+            report.checks.extend(readiness.parameter_checks(self.params, self.sysid, mocap=self.mocap is not None))
             report.checks.extend(readiness.thrust_checks(self.params, self.limits))
             # the position gate: from now on every VehicleState carries its verdict (in flight too)
             self.telemetry.position_sources = readiness.position_sources(self.params)

@@ -20,6 +20,8 @@ from sparo_mission.vehicle.port import VehicleError
 
 _log = logging.getLogger(__name__)
 
+REBOOT_PARAMS = ("VISO_TYPE", "GPS1_TYPE", "GPS_TYPE")   # read by ArduPilot at boot only
+
 
 def _hover_norm(value: float | None) -> float | None:
     """MOT_THST_HOVER if it is a usable fraction of full thrust, else None."""
@@ -27,8 +29,9 @@ def _hover_norm(value: float | None) -> float | None:
 
 
 class ParameterStore:
-    def __init__(self, gcs_sysid: int, on_status: Callable[[str], None]) -> None:
+    def __init__(self, gcs_sysid: int, on_status: Callable[[str], None], mocap: bool = False) -> None:
         self.sysid = gcs_sysid
+        self.mocap = mocap                          # the motion-capture parameters are required too
         self._status = on_status
         self.plugin: Param | None = None            # set while connected (attach)
         self._call: Callable[..., Awaitable[Any]] | None = None   # runs a blocking plugin call
@@ -76,7 +79,7 @@ class ParameterStore:
         return {name: self.params[name] for name in names if name in self.params}
 
     async def _read_one_by_one(self) -> None:
-        names = (*required_params.names_to_read(self.sysid), "MOT_THST_HOVER")
+        names = (*required_params.names_to_read(self.sysid, mocap=self.mocap), "MOT_THST_HOVER")
         for name in names:
             value, is_int = await self._get(name)
             if value is not None:
@@ -114,15 +117,18 @@ class ParameterStore:
         changes: list[str] = []
         for round_ in ("failing", "all"):
             wrong = {line.split(" ", 1)[0].rstrip(":")
-                     for line in required_params.check_params(self.params, gcs_sysid=self.sysid)}
+                     for line in required_params.check_params(self.params, gcs_sysid=self.sysid,
+                                                              mocap=self.mocap)}
             if not wrong & set(self.params):
                 break
-            for name, value in shipped_values(self.params, self.sysid):
+            for name, value in shipped_values(self.params, self.sysid, self.mocap):
                 if round_ == "failing" and name not in wrong:
                     continue
                 if abs(self.params[name] - value) <= 1e-6 * max(1.0, abs(value)):
                     continue
                 changes.append(await self._set(name, value))
+        if self.mocap and any(c.split(" ", 1)[0] in REBOOT_PARAMS for c in changes):
+            self._status("VISO_TYPE / GPS1_TYPE changed: they act only after a reboot of the autopilot")
         return changes
 
     async def _set(self, name: str, value: float) -> str:

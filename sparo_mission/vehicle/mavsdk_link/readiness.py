@@ -112,12 +112,12 @@ def preflight_checks(tel: TelemetryView, stream_request_failures: dict[str, str]
     return checks
 
 
-def parameter_checks(params: dict[str, float], gcs_sysid: int) -> list[PreflightCheck]:
-    """One check per required parameter (see the module doc)."""
-    problems = required_params.check_params(params, gcs_sysid=gcs_sysid)
+def parameter_checks(params: dict[str, float], gcs_sysid: int, mocap: bool = False) -> list[PreflightCheck]:
+    """One check per required parameter (see the module doc); `mocap`: the motion-capture ones too."""
+    problems = required_params.check_params(params, gcs_sysid=gcs_sysid, mocap=mocap)
     by_name = {line.split(" ", 1)[0].rstrip(":"): line for line in problems}
     checks: list[PreflightCheck] = []
-    for row in required_params.table(gcs_sysid):
+    for row in required_params.table(gcs_sysid, mocap):
         if not row.required:
             continue
         vehicle_name = row.name if row.name in params else (
@@ -163,10 +163,10 @@ def position_check(report: position_source.PositionReport, tolerance_m: float) -
     return PreflightCheck("position", verdict.ok, verdict.line)
 
 
-def shipped_values(params: dict[str, float], gcs_sysid: int) -> list[tuple[str, float]]:
+def shipped_values(params: dict[str, float], gcs_sysid: int, mocap: bool = False) -> list[tuple[str, float]]:
     """(name as the vehicle has it, shipped value in its unit) for each required parameter present."""
     out = []
-    for row in required_params.table(gcs_sysid):
+    for row in required_params.table(gcs_sysid, mocap):
         if not row.required:
             continue
         if row.name in params:
