@@ -68,6 +68,9 @@ class Autopilot:
         self.home_ned_m = (0.0, 0.0, 0.0)  # home = local (EKF) origin until re-set at arming
         self.home_set = False
         self.land_detector = LandDetector()
+        from sparo_sim.position_source import ExtNavInput
+
+        self.extnav = ExtNavInput()        # ODOMETRY received (--position-source extnav)
         self.landed_idle_s = 0.0
         self.gcs_failsafe = GcsFailsafe()
         self.battery_failsafe = BatteryFailsafe()
@@ -283,6 +286,11 @@ class Autopilot:
     def on_heartbeat(self, msg) -> None:
         if msg.get_srcSystem() != VEHICLE_SYSID or msg.get_srcComponent() != VEHICLE_COMPID:
             self.gcs_failsafe.heartbeat(msg.get_srcSystem(), self.now_s, self.params)
+
+    def on_odometry(self, msg) -> None:
+        """External navigation (a mocap forwarder): taken with --position-source extnav only."""
+        if self.options.position_source == "extnav":
+            self.extnav.receive(msg, self.now_s)
 
     def on_command_long(self, msg) -> None:
         if not self._for_us(msg):

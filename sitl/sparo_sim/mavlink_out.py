@@ -42,6 +42,7 @@ NEEDS_ESTIMATOR = S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SY
 
 EKF_FLAGS_READY = (S.EKF_ATTITUDE | S.EKF_VELOCITY_HORIZ | S.EKF_VELOCITY_VERT | S.EKF_POS_HORIZ_REL
                    | S.EKF_POS_HORIZ_ABS | S.EKF_POS_VERT_ABS | S.EKF_PRED_POS_HORIZ_REL | S.EKF_PRED_POS_HORIZ_ABS)
+EKF_FLAGS_NO_POSITION = S.EKF_ATTITUDE | S.EKF_VELOCITY_HORIZ | S.EKF_VELOCITY_VERT | S.EKF_CONST_POS_MODE
 EKF_FLAGS_ALIGNING = S.EKF_ATTITUDE | S.EKF_VELOCITY_VERT | S.EKF_POS_VERT_ABS | S.EKF_CONST_POS_MODE
 
 # Messages the vehicle can stream (SET_MESSAGE_INTERVAL) or send once (REQUEST_MESSAGE).
@@ -164,6 +165,8 @@ def build_message(ap, msg_id: int):
         return m.MAVLink_extended_sys_state_message(S.MAV_VTOL_STATE_UNDEFINED, landed_state(ap))
     if msg_id == S.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
         flags = EKF_FLAGS_READY if ap.ekf_ready else EKF_FLAGS_ALIGNING
+        if ap.extnav.lost(ap.now_s):      # the external navigation stopped: no position any more
+            flags = EKF_FLAGS_NO_POSITION
         r = _reported_source(ap).ekf_ratio
         return m.MAVLink_ekf_status_report_message(flags, r, r, r, 0.05, 0.0, 0.0)
     if msg_id == S.MAVLINK_MSG_ID_VFR_HUD:

@@ -46,3 +46,40 @@ def reported(profile: PositionSourceProfile, rtk_lost: bool) -> PositionSourcePr
     if rtk_lost and profile.fix_type >= 5:
         return PROFILES["gps"]
     return profile
+
+
+# External navigation in (``--position-source extnav``): what ArduPilot's GCS_MAVLINK::handle_odometry
+# takes - ODOMETRY with frame_id MAV_FRAME_LOCAL_FRD (20) and child_frame_id MAV_FRAME_BODY_FRD (12),
+# anything else dropped - counted, and the EKF's position declared lost when a stream that was
+# flowing stops for EXTNAV_LOST_S (emulated: EKF3's own timeouts are its own; a vehicle that never
+# received any reports as before, "judged by the EKF alone").
+MAV_FRAME_LOCAL_FRD, MAV_FRAME_BODY_FRD = 20, 12
+EXTNAV_LOST_S = 1.0
+
+
+class ExtNavInput:
+    def __init__(self) -> None:
+        self.accepted = 0
+        self.rejected = 0
+        self.last_s: float | None = None
+        self.last_pos_ned_m: tuple[float, float, float] | None = None
+        self.last_time_usec = 0
+
+    def receive(self, msg, now_s: float) -> bool:
+        if msg.frame_id != MAV_FRAME_LOCAL_FRD or msg.child_frame_id != MAV_FRAME_BODY_FRD:
+            self.rejected += 1
+            return False
+        self.accepted += 1
+        self.last_s = now_s
+        self.last_pos_ned_m = (float(msg.x), float(msg.y), float(msg.z))
+        self.last_time_usec = int(msg.time_usec)
+        return True
+
+    def lost(self, now_s: float) -> bool:
+        return self.last_s is not None and now_s - self.last_s > EXTNAV_LOST_S
+
+    def info(self, now_s: float) -> dict:
+        return {"accepted": self.accepted, "rejected": self.rejected, "lost": self.lost(now_s),
+                "age_s": None if self.last_s is None else now_s - self.last_s,
+                "last_pos_ned_m": None if self.last_pos_ned_m is None else list(self.last_pos_ned_m),
+                "last_time_usec": self.last_time_usec}

@@ -248,5 +248,6 @@ class Simulator:
             "statustexts": [{"time_s": t, "severity": sev, "text": txt} for t, sev, txt in ap.statustexts[-50:]],
             "faults": self.faults.describe(),
             "link": None if self.link is None else self.link.info(),
+            "extnav": ap.extnav.info(ap.now_s),
         })
         return truth
