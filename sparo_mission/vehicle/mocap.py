@@ -60,6 +60,7 @@ DEFAULT_SIGMA_RAD = math.radians(0.5)
 MAX_FRAME_AGE_S = 0.05          # a frame that waited longer than this here is not sent
 LOST_AFTER_S = 0.1              # the rigid body missing from the frames this long: lost
 RATE_WINDOW = 50                # frames the forwarded rate is measured over
+SEND_ERRORS_LOGGED_EVERY = 250  # a failed send is logged once, then every this many
 # The EKF needs an origin to report an absolute position (the gate asks for it) and GUIDED to fly;
 # indoors none comes from a GPS. Any fixed point will do; this one is ArduPilot's SITL home.
 DEFAULT_ORIGIN = (-35.363261, 149.165230, 584.0)
@@ -291,7 +292,8 @@ class MocapForwarder:
             self._send(sample)
         except Exception as exc:  # noqa: BLE001 - a send failure must not end the forwarding
             self.stats.send_errors += 1
-            _log.warning("mocap: send failed: %s", exc)
+            if self.stats.send_errors % SEND_ERRORS_LOGGED_EVERY == 1:   # a link outage: 50 a second
+                _log.warning("mocap: send failed (%d so far): %s", self.stats.send_errors, exc)
             return None
         sent_s = self._clock()
         with self._lock:
@@ -341,6 +343,8 @@ class MocapForwarder:
                 _log.warning("mocap: reading a frame failed: %s", exc)
                 frame = None
                 self._stop.wait(0.01)
+            if self._stop.is_set():     # stopped while waiting (the link may be closing): send nothing
+                return
             self.handle(frame)
 
     def stop(self, timeout_s: float = 2.0) -> None:
