@@ -23,6 +23,9 @@ Lockstep rules kept here:
 
 A truth side channel (:mod:`sparo_sim.truth` protocol, ``--truth-port P``) serves ``ping``,
 ``state`` (physics truth, gripper, battery, backend counters) and the gripper faults.
+``--mocap-port P``: the truth pose is also served as a motion-capture system, a VRPN rigid body
+``sparo`` on tcp 127.0.0.1:P at 100 Hz of simulated time (:mod:`sparo_sim.mocap_vrpn`), for the
+application's mocap forwarder (``sparo-mission run --mocap vrpn://127.0.0.1:P/sparo``).
 """
 
 from __future__ import annotations

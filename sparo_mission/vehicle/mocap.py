@@ -5,9 +5,10 @@ whole flight, with its own rate and age monitoring feeding the position gate.
     sparo-mission run MISSION --connect URL --mocap vicon://192.168.1.10/sparo [--mocap-axes zup]
 
 The client library is `motioncapture` (IMRCLab's libmotioncapture, maintained for the Crazyswarm2
-labs): one interface over Vicon (DataStream SDK), OptiTrack (NatNet), Qualisys (QTM RT), VRPN,
-NOKOV, Motion Analysis and a mock, in one manylinux wheel with no SDK to install. A lab changes
-its system by changing the URL's scheme, nothing else. Its Python API (1.1) gives the rigid bodies
+labs): one interface over Vicon (DataStream SDK), OptiTrack (NatNet), Qualisys (QTM RT), VRPN
+and a mock, in one manylinux wheel (CPython 3.11-3.13) with no SDK to install; the PyPI wheel 1.1
+is built with those five (the library also knows NOKOV and Motion Analysis, whose SDKs are not
+in it). A lab changes its system by changing the URL's scheme, nothing else. Its Python API (1.1) gives the rigid bodies
 of the newest frame and nothing more: no frame timestamp, so a frame is stamped when it arrives
 here (`time.monotonic()`, before any processing) and the mocap's own latency (a few ms for Vicon
 and OptiTrack) is ArduPilot's `VISO_DELAY_MS`.
@@ -18,7 +19,8 @@ what ArduPilot's GCS_MAVLINK::handle_odometry requires; it maps time_usec onto i
 its jitter correction):
 - position NED and attitude FRD -> NED from the mocap pose (sparo_mission.frames.mocap_to_ned_frd);
 - velocity in body FRD, the finite difference of the last two frames (the first frame is not
-  sent: there is no velocity yet); angular rates NaN (ArduPilot then takes pose + velocity);
+  sent: there is no velocity yet); angular rates NaN (ArduPilot then takes pose + velocity). The
+  shipped parameters do not fuse it (EK3_SRC1_VELXY 0: arrival-stamp jitter, measured on SITL);
 - pose covariance: the claimed position sigma squared on x, y, z (the gate reads it back as the
   accuracy), the attitude sigma on roll, pitch, yaw; velocity covariance from both;
 - estimator type MOCAP, quality 100 while tracked.
@@ -26,8 +28,8 @@ its jitter correction):
 Frames are dropped, never sent, when they are:
 - duplicates: the rigid body's pose bit for bit the same as in the previous frame (a real mocap
   never repeats a float pose of a live body: marker noise; a frozen server does);
-- too soon: less than 1 / max_rate_hz after the last one sent (EKF3 keeps at most one external
-  navigation sample per 20 ms, so 50 Hz is the useful maximum);
+- too soon: less than 1 / rate_hz after the last one sent (EKF3 keeps at most one external
+  navigation sample per 20 ms, extNavIntervalMin_ms, so 50 Hz is the useful maximum);
 - stale: older than MAX_FRAME_AGE_S when their turn to be sent comes;
 - invalid: a non-finite position or a quaternion with no direction;
 - and nothing is sent while the rigid body is missing from the frames (lost: occluded, out of
@@ -51,8 +53,7 @@ from sparo_mission.vehicle.position_source import ExtNavStream
 _log = logging.getLogger(__name__)
 
 # motioncapture's type names, by URL scheme
-SYSTEMS = {"vicon": "vicon", "optitrack": "optitrack", "qualisys": "qualisys", "vrpn": "vrpn",
-           "nokov": "nokov", "motionanalysis": "motionanalysis", "mock": "mock"}
+SYSTEMS = {"vicon": "vicon", "optitrack": "optitrack", "qualisys": "qualisys", "vrpn": "vrpn", "mock": "mock"}
 VRPN_DEFAULT_PORT = 3883
 DEFAULT_RATE_HZ = 50.0          # EKF3 fuses one external-navigation sample per 20 ms at most
 DEFAULT_SIGMA_M = 0.002         # what a calibrated Vicon/OptiTrack volume achieves on a rigid body (~1-2 mm)
