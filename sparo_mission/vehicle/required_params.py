@@ -348,8 +348,9 @@ def mocap_parm_text() -> str:
     """sitl/params/sparo-arducopter-mocap.parm: `mocap_table()`, loaded after the main file."""
     lines = [
         "# sparo-mission: motion capture (Vicon, OptiTrack, Qualisys, VRPN) as the position source:",
-        "# MAVLink external navigation, the ODOMETRY of `sparo-mission run --mocap URL`. 4.8 names",
-        "# (before 4.8 the same, except GPS1_TYPE: GPS_TYPE). Load it AFTER sparo-arducopter.parm",
+        "# MAVLink external navigation, the ODOMETRY of `sparo-mission run --mocap URL`. For 4.8 and",
+        "# older releases: a renamed parameter is written under both names (GPS1_TYPE, before 4.8",
+        "# GPS_TYPE); a firmware ignores the name it does not have. Load it AFTER sparo-arducopter.parm",
         "# (or -legacy.parm), then REBOOT: VISO_TYPE and GPS1_TYPE act at boot. Generated from",
         "# sparo_mission/vehicle/required_params.py (mocap_table); docs/field-guide.md, section 4a.",
     ]
@@ -360,6 +361,8 @@ def mocap_parm_text() -> str:
         lines += textwrap.wrap(f"{unit}{tag}{p.reason}", width=PARM_LINE_MAX_CHARS - 1,
                                initial_indent="# ", subsequent_indent="#   ", break_on_hyphens=False)
         lines.append(f"{p.name} {_fmt(p.value)}")
+        if p.legacy:
+            lines += ["# the same, under its name before ArduCopter 4.8", f"{p.legacy} {_fmt(p.value * p.legacy_scale)}"]
     return "\n".join(lines) + "\n"
 
 

@@ -11,6 +11,7 @@ from sparo_mission.vehicle.required_params import read_parm_file
 
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS_48 = json.loads((ROOT / "tests" / "data" / "arducopter-4.8-params.json").read_text())["types"]
+PARAMS_457 = json.loads((ROOT / "tests" / "data" / "arducopter-4.5.7-params.json").read_text())["types"]
 # VISO_TYPE's sub-parameters exist only once VISO_TYPE > 0 and the autopilot rebooted, so the full
 # list above (VISO_TYPE 0) lacks them; these were read back from ArduCopter 4.8 SITL (64a9c787)
 # booted with sparo-arducopter-mocap.parm (PARAM_VALUE in a dry run's flight.tlog).
@@ -18,11 +19,13 @@ VISO_48 = {"VISO_DELAY_MS", "VISO_ORIENT", "VISO_POS_M_NSE", "VISO_POS_X", "VISO
            "VISO_QUAL_MIN", "VISO_SCALE", "VISO_TYPE", "VISO_VEL_M_NSE", "VISO_YAW_M_NSE"}
 
 
-def test_every_name_of_the_mocap_files_exists_on_arducopter_48():
+def test_every_name_of_the_mocap_files_exists_on_arducopter_48_or_only_on_the_stable_release():
     for name in ("sparo-arducopter-mocap.parm", "sitl-extnav.parm"):
         values = read_parm_file(ROOT / "sitl" / "params" / name)
-        unknown = [n for n in values if n not in PARAMS_48 and n not in VISO_48]
+        unknown = [n for n in values if n not in PARAMS_48 and n not in VISO_48 and n not in PARAMS_457]
         assert values and not unknown, (name, unknown)
+        only_old = sorted(n for n in values if n not in PARAMS_48 and n not in VISO_48)
+        assert only_old == (["GPS_TYPE"] if name.startswith("sparo") else ["SIM_GPS_DISABLE"])   # the old names
 
 
 def test_the_mocap_file_puts_ekf3_on_external_navigation_with_the_gps_off():

@@ -77,7 +77,7 @@ def _parameter_literals() -> set[str]:
 def test_the_application_names_no_parameter_one_firmware_lacks_unless_the_table_pairs_it():
     """Every parameter name written in sparo_mission/ (MOT_THST_HOVER, EK3_SRC1_POSXY, ...) exists
     on every recorded firmware, or is one half of a 4.8/legacy pair of the table."""
-    paired = {n for row in rp.table() if row.legacy for n in (row.name, row.legacy)}
+    paired = {n for row in rp.table(mocap=True) if row.legacy for n in (row.name, row.legacy)}   # with --mocap
     literals = _parameter_literals()
     assert {"MOT_THST_HOVER", "MOT_HOVER_LEARN", "EK3_SRC1_POSXY", "ATC_ANGLE_BOOST"} <= literals
     for path in RECORDED:
@@ -85,7 +85,8 @@ def test_the_application_names_no_parameter_one_firmware_lacks_unless_the_table_
         assert not missing, f"{missing} do not exist on {path.stem}"
 
 
-@pytest.mark.parametrize("parm", ["sitl-quad.parm", "sitl-rtk.parm", "sitl-gps.parm", "sitl-frame-x.parm", "sitl-json.parm"])
+@pytest.mark.parametrize("parm", ["sitl-quad.parm", "sitl-rtk.parm", "sitl-gps.parm", "sitl-frame-x.parm", "sitl-json.parm",
+                                  "sitl-extnav.parm"])
 def test_the_sitl_parameter_files_set_the_same_things_on_every_firmware(parm):
     """The SITL-only files are loaded on any binary, so a setting renamed between releases is
     written under both names; each firmware then knows as many of the file's names as 4.8 does."""
