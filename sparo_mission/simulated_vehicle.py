@@ -49,6 +49,11 @@ ARDUCOPTER_STOP_TIMEOUT_S = 20.0     # the script stops ArduPilot, then the back
 # heartbeats in simulated time (run_arducopter_json.sh --fast-boot). EKF3 uses GPS at ~41 s.
 ARDUCOPTER_BOOT_SPEEDUP = 10.0
 ARDUCOPTER_FAST_BOOT_S = 30.0
+# On external navigation EKF3 is ready far sooner (preflight passed 1.8 s after connecting, measured,
+# well inside a 30 s fast boot): arming then happened at 10x, where our heartbeats are seconds apart in simulated time, and
+# ArduCopter's GCS failsafe disarmed it at the takeoff ("GCS Failsafe - Disarming"). So only the
+# IMU's first seconds run fast; the preflight (a few wall seconds) then always ends at 1x.
+EXTNAV_FAST_BOOT_S = 8.0
 SIM_MOCAP_BODY = "sparo"            # the rigid body sparo_sim.json_backend --mocap-port serves
 SIM_EVENTS_LOG = "sim-events.jsonl"  # the simulator's gripper/collision events (truth, for reports)
 VEHICLES = ("sim", "arducopter")
@@ -107,14 +112,14 @@ def dry_run_arguments_problem(vehicle: str = "sim", arducopter: str | Path | Non
 
 def arducopter_command(binary: str | Path, mission_path: str | Path, *, sitl_script: str | Path | None = None,
                        speedup: float | None = None, instance: int = 0,
-                       extra: Sequence[str] = ()) -> tuple[list[str], str]:
+                       extra: Sequence[str] = (), fast_boot_s: float = ARDUCOPTER_FAST_BOOT_S) -> tuple[list[str], str]:
     """(command starting ArduCopter SITL + the JSON backend, MAVSDK URL to connect to). The script
     makes SERIAL0 send MAVLink to udp 127.0.0.1:14540+10N (--udp)."""
     script = Path(sitl_script) if sitl_script is not None else find_sitl_script()
     if script is None:
         raise FileNotFoundError(f"sitl/{SITL_SCRIPT_NAME}")
     cmd = ["bash", str(script), str(binary), str(mission_path), "--instance", str(int(instance)), "--udp",
-           "--wipe", "--fast-boot", f"{ARDUCOPTER_FAST_BOOT_S:g}",
+           "--wipe", "--fast-boot", f"{fast_boot_s:g}",
            "--speedup", f"{speedup if speedup is not None else ARDUCOPTER_BOOT_SPEEDUP:g}"]
     cmd += [str(x) for x in extra]
     return cmd, f"udpin://127.0.0.1:{14540 + 10 * int(instance)}"
@@ -154,7 +159,9 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
     mocap = None
     if vehicle == "arducopter":
         mocap_args: list[str] = []
+        fast_boot_s = ARDUCOPTER_FAST_BOOT_S
         if _position_source(sim_args) == "extnav":
+            fast_boot_s = EXTNAV_FAST_BOOT_S
             # the physics' truth as a VRPN rigid body, forwarded by the same code as a lab's mocap
             from sparo_mission.vehicle.mocap import parse_mocap_url
 
@@ -163,7 +170,8 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
             mocap = parse_mocap_url(f"vrpn://127.0.0.1:{mocap_port}/{SIM_MOCAP_BODY}")
         cmd, url = arducopter_command(arducopter, mission.source, sitl_script=sitl_script, speedup=speedup,
                                       instance=instance, extra=[*sim_args, *mocap_args, *gcs_args,
-                                                                "--events-log", str(events_log)])
+                                                                "--events-log", str(events_log)],
+                                      fast_boot_s=fast_boot_s)
         # a fresh vehicle for every dry run (--wipe), its eeprom, logs and backend log kept here
         env = {**os.environ, "PYTHON": os.environ.get("PYTHON", sys.executable),   # the venv has sparo_sim
                "SPARO_SITL_RUN_DIR": str(log_dir / "sitl")}
@@ -196,7 +204,7 @@ async def dry_run(mission: Mission, log_dir: Path | str | None = None, *, echo: 
         if vehicle == "arducopter":
             boot = speedup if speedup is not None else ARDUCOPTER_BOOT_SPEEDUP
             echo(f"dry run: ArduCopter's estimator needs ~40 s of simulated time before it can arm; the first "
-                 f"{ARDUCOPTER_FAST_BOOT_S:g} s run at up to {boot:g}x, the rest and the flight at 1x "
+                 f"{fast_boot_s:g} s run at up to {boot:g}x, the rest and the flight at 1x "
                  f"(ArduPilot's log and eeprom: {log_dir / 'sitl'})")
     try:
         await asyncio.sleep(0.2 if vehicle == "sim" else 1.0)
