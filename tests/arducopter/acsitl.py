@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import os
 import re
-import signal
 import subprocess
 import sys
 import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
+
+from helpers.processes import stop_group
 
 ROOT = Path(__file__).resolve().parents[2]
 CONVENTIONAL = Path.home() / ".cache" / "ardupilot" / "ardupilot" / "build" / "sitl" / "bin" / "arducopter"
@@ -59,16 +60,6 @@ def params_snapshot(binary: Path) -> Path:
     return ROOT / "tests" / "data" / f"arducopter-{name}-params.json"
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(10.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-
-
 @contextmanager
 def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool | None = None,
                position_source: str = "rtk"):
@@ -85,7 +76,7 @@ def plain_sitl(binary: Path, log_path: Path, *, instance: int = 6, legacy: bool 
         try:
             yield 14550 + 10 * instance
         finally:
-            _stop(proc)
+            stop_group(proc)
 
 
 def read_all_params(port: int, timeout_s: float = 60.0) -> dict[str, tuple[float, int]]:

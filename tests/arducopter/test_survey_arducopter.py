@@ -8,7 +8,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -16,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from acsitl import ROOT
+from helpers.processes import stop_group
 
 from sparo_mission.frames import ned_to_enu, point_body_to_world, quat_frd_ned_to_flu_enu
 from sparo_mission.mission import load
@@ -38,13 +38,7 @@ def _sitl(binary: Path, run_dir: Path, position_source: str, gcs_port: int | Non
         try:
             yield
         finally:
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                try:
-                    proc.wait(10.0)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait()
+            stop_group(proc)
 
 
 def _survey(mission: Path, *extra: str) -> subprocess.Popen:

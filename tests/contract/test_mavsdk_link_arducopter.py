@@ -10,12 +10,12 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import signal
 import subprocess
 import time
 from pathlib import Path
 
 import pytest
+from helpers.processes import stop_group
 
 from sparo_mission import frames
 from sparo_mission.execution.streamer import SetpointStreamer
@@ -56,13 +56,7 @@ async def arducopter_link(tmp_path):
         yield link
     finally:
         await link.close()
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_group(proc)
         log.close()
 
 
