@@ -80,8 +80,8 @@ async def catch(ctx: PhaseContext, why: str, v_goal_m_s: float = 0.0, *, by_thru
     t0, z0, yaw = now_s(), st.p_m[2], st.yaw_rad
     v0 = st.v_m_s[2]
     peak = abs(v0)
-    # only after a thrust command: from position control to position control ArduCopter's target
-    # stays continuous, and the position hold stops the vehicle as its shaping allows
+    # by thrust after a thrust command (or when asked): from position control to position control
+    # ArduCopter's target stays continuous, and the hold stops the vehicle as its shaping allows
     by_thrust = ((by_thrust or ctx.last_thrust_n is not None) and fresh(st, FRESH_S)
                  and (abs(v0 - v_goal_m_s) >= ARREST_NEEDED_M_S or v_goal_m_s != 0.0))
     if by_thrust:
