@@ -5,9 +5,9 @@ Every thrust command in newtons becomes throttle = T / (m g) x MOT_THST_HOVER (v
 MOT_THST_HOVER is what ArduCopter *learned* on earlier flights. A payload added since, another
 battery, another site's air: the vehicle now hovers at another throttle, and every thrust command
 is off by that ratio. Measured on ArduCopter 4.8's code over our physics, a 1 kg payload on the 2.3
-kg vehicle (MOT_THST_HOVER 0.39 learned without it, hovering at ~0.56): the final ascent's 1.05 x
-hover was 0.73 x of the real hover (the climb stalled below the branch, 2 of 12 attempts touched),
-and the catch after a failed confirm at "1.25 x hover" was 0.87 x: it fell 1.7 m into the ground.
+kg vehicle (MOT_THST_HOVER 0.39 learned without it, hovering at 0.528): the final ascent's 1.05 x
+hover was 0.78 x of the real hover (the climb stalled below the branch, 2 of 12 attempts touched),
+and the catch after a failed confirm at "1.25 x hover" was 0.92 x: it fell 1.7 m into the ground.
 ArduCopter's learner (MOT_HOVER_LEARN) follows with a 10 s time constant only while hovering, and
 the link reads the parameter once, in preflight.
 

@@ -1,6 +1,6 @@
 """The hover check at the start point (phases/hover_check.py): the throttle the vehicle really
 hovers at against the MOT_THST_HOVER the thrust mapping was read with. On ArduCopter's code a 1 kg
-payload the learned value did not know made every thrust command 30 % short: the final ascent
+payload the learned value did not know made every thrust command 26 % short: the final ascent
 stalled and a failed confirm's catch fell into the ground."""
 from __future__ import annotations
 
