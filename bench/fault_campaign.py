@@ -900,6 +900,10 @@ def main(argv=None) -> int:
                    help="only write the markdown (and merged JSON) again from earlier results; a later file's "
                         "run replaces an earlier one of the same cell and index")
     args = p.parse_args(argv)
+    # Started from a non-interactive shell in the background, this process (and every vehicle script
+    # it starts) would ignore SIGINT: run_arducopter_json.sh could then not stop its backend and SITL,
+    # which kept the slot's ports for the next run. A handler is not inherited as "ignore".
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.render:
         return render(args)
     cells = select_cells(args)
