@@ -99,7 +99,7 @@ async def measure(kind: str, binary: str, hold_s: float, learn_s: float, instanc
         await link.wait_ready(180.0)
         await link.configure_parameters()
         report = await link.preflight()
-        hover_preflight = link.thrust_hover_norm
+        hover_preflight = link.hover_throttle()
         failures = [f"{c.name}: {c.detail}" for c in report.failures()]
         await link.arm()
         await link.takeoff(ALT_M)

@@ -146,7 +146,7 @@ async def test_connect_streams_ready_and_preflight(flight):
         assert name in failed, f"{name} not reported: {failed}"
     assert "GUID_OPTIONS = 0" in failed["param GUID_OPTIONS"] and "bit 3" in failed["param GUID_OPTIONS"]
     assert "MAV_GCS_SYSID = 255" in failed["param MAV_GCS_SYSID"] and "expected 1" in failed["param MAV_GCS_SYSID"]
-    assert link.params["MOT_THST_HOVER"] == pytest.approx(link.thrust_hover_norm)
+    assert link.params["MOT_THST_HOVER"] == pytest.approx(link.hover_throttle())
     for ok_name in ("link", "prearm", "estimator", "home", "battery"):
         assert ok_name not in failed, failed
 

@@ -438,13 +438,9 @@ class MavsdkLink:
         """Parameters read in preflight (name -> value)."""
         return self.parameters.params
 
-    @property
-    def thrust_hover_norm(self) -> float | None:
+    def hover_throttle(self) -> float | None:
         """The hover throttle thrust is mapped with: MOT_THST_HOVER as read from the vehicle (None
         until preflight read it), or what the flight measured (use_hover_throttle)."""
-        return self.parameters.thrust_hover_norm
-
-    def hover_throttle(self) -> float | None:
         return self.parameters.thrust_hover_norm
 
     def use_hover_throttle(self, throttle: float) -> None:
